@@ -1,0 +1,138 @@
+"""The space-time cost grid J(t, x, y) of Algorithm 1 (Sec. III-B).
+
+The arena is cut into square cells of `cell` metres (default 0.25 m: 60 x 60 cells in the 15 m arena, fine
+enough for the 0.6 m gaps the agents can physically pass, coarse enough for a millisecond DP); time into
+T + 1 layers `dt` apart (default 0.2 s and T = 15: the paper's 3 s window). A cell is blocked in a layer when
+its centre is within obstacle radius + agent radius + margin of an obstacle's centre predicted at constant
+velocity, or within agent radius + margin of a wall.
+
+J(t_f) is the wavefront from the goal (4-connected breadth-first distance through free cells, each step
+costing j_s + j_t), and each earlier layer is eq. 28: J(t_n, c) = min_a J(t_{n+1}, c + a) + j_a, with
+a in {stay, +-x, +-y}, j_stay = j_t and j_move = j_s + j_t; blocked cells are infinite. Everything is whole-
+array numpy: one layer of the DP is five shifted minima.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+INF = np.inf
+# actions as (dx, dy) in cells; index 0 is "stay" (eq. 26)
+ACTIONS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Grid:
+    width: float
+    height: float
+    cell: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(math.ceil(self.width / self.cell - 1e-9)), int(math.ceil(self.height / self.cell - 1e-9)))
+
+    def cell_of(self, points: np.ndarray) -> np.ndarray:
+        """Integer cell (ix, iy) of points (..., 2), clamped to the grid."""
+        nx, ny = self.shape
+        idx = np.floor(np.asarray(points) / self.cell).astype(np.int64)
+        idx[..., 0] = np.clip(idx[..., 0], 0, nx - 1)
+        idx[..., 1] = np.clip(idx[..., 1], 0, ny - 1)
+        return idx
+
+    def center(self, cells: np.ndarray) -> np.ndarray:
+        return (np.asarray(cells, dtype=float) + 0.5) * self.cell
+
+    def centers(self) -> tuple[np.ndarray, np.ndarray]:
+        nx, ny = self.shape
+        return (np.arange(nx) + 0.5) * self.cell, (np.arange(ny) + 0.5) * self.cell
+
+
+def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float) -> np.ndarray:
+    """Blocked cells (L, nx, ny) for circles at `centers` (L, M, 2) (one row per layer) of `radii` (M,),
+    each grown by `inflate`; plus a band of `inflate` along the walls.
+
+    Only a square patch around each circle is tested, so the cost is L * M * patch, not L * M * cells.
+    """
+    nx, ny = grid.shape
+    layers = centers.shape[0]
+    blocked = np.zeros((layers, nx, ny), dtype=bool)
+    xs, ys = grid.centers()
+    wall_x = (xs < inflate) | (xs > grid.width - inflate)
+    wall_y = (ys < inflate) | (ys > grid.height - inflate)
+    blocked |= wall_x[None, :, None] | wall_y[None, None, :]
+    m = centers.shape[1]
+    if m == 0:
+        return blocked
+    reach = radii + inflate  # (M,)
+    half = int(math.ceil(float(reach.max()) / grid.cell)) + 1
+    offs = np.arange(-half, half + 1)
+    base = np.floor(centers / grid.cell).astype(np.int64)  # (L, M, 2)
+    ix = base[..., 0, None, None] + offs[None, None, :, None]  # (L, M, P, 1)
+    iy = base[..., 1, None, None] + offs[None, None, None, :]  # (L, M, 1, P)
+    dx = (ix + 0.5) * grid.cell - centers[..., 0, None, None]
+    dy = (iy + 0.5) * grid.cell - centers[..., 1, None, None]
+    inside = dx * dx + dy * dy < (reach * reach)[None, :, None, None]
+    valid = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    hit = inside & valid
+    layer = np.broadcast_to(np.arange(layers)[:, None, None, None], hit.shape)
+    ixb = np.broadcast_to(ix, hit.shape)
+    iyb = np.broadcast_to(iy, hit.shape)
+    blocked[layer[hit], ixb[hit], iyb[hit]] = True
+    return blocked
+
+
+def shifted_min(a: np.ndarray) -> np.ndarray:
+    """min over the four 4-neighbours of each cell (inf beyond the border); works on (..., nx, ny)."""
+    out = np.full_like(a, INF)
+    np.minimum(out[..., 1:, :], a[..., :-1, :], out=out[..., 1:, :])
+    np.minimum(out[..., :-1, :], a[..., 1:, :], out=out[..., :-1, :])
+    np.minimum(out[..., :, 1:], a[..., :, :-1], out=out[..., :, 1:])
+    np.minimum(out[..., :, :-1], a[..., :, 1:], out=out[..., :, :-1])
+    return out
+
+
+def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """4-connected breadth-first distance (in steps) from `seeds` through `free` cells; inf if unreachable.
+    Seeds count as free. One numpy dilation per wavefront level."""
+    dist = np.full(free.shape, INF)
+    frontier = seeds.copy()
+    passable = free | seeds
+    visited = frontier.copy()
+    level = 0
+    while frontier.any():
+        dist[frontier] = level
+        grown = np.zeros_like(frontier)
+        grown[1:, :] |= frontier[:-1, :]
+        grown[:-1, :] |= frontier[1:, :]
+        grown[:, 1:] |= frontier[:, :-1]
+        grown[:, :-1] |= frontier[:, 1:]
+        frontier = grown & passable & ~visited
+        visited |= frontier
+        level += 1
+    return dist
+
+
+def backward(j_final: np.ndarray, blocked: np.ndarray, j_t: float, j_s: float) -> np.ndarray:
+    """Eq. 28 from the last layer back to the first: J (L, nx, ny)."""
+    layers = blocked.shape[0]
+    j = np.empty(blocked.shape)
+    j[-1] = np.where(blocked[-1], INF, j_final)
+    for n in range(layers - 2, -1, -1):
+        nxt = j[n + 1]
+        layer = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t))
+        layer[blocked[n]] = INF
+        j[n] = layer
+    return j
+
+
+def cost_grid(blocked: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0) -> np.ndarray:
+    """Algorithm 1: J (L, nx, ny) for per-layer `blocked` cells and a boolean `goal` mask (the target's cell(s)
+    at t_f, cost 0). If the goal is walled in at t_f (a moving obstacle on it), the wavefront ignores the
+    obstacles of that layer rather than leave the whole grid infinite."""
+    steps = wavefront(~blocked[-1], goal)
+    if not np.isfinite(steps[~blocked[-1]]).any():
+        steps = wavefront(np.ones_like(goal), goal)
+    return backward(steps * (j_s + j_t), blocked, j_t, j_s)

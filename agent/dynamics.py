@@ -1,0 +1,93 @@
+"""The drone model of the paper (eqs. 1-5) and the one conversion between accelerations and setpoints.
+
+State x = [x, y, vx, vy, ax, ay]; input u = [ux, uy], the desired accelerations. The attitude loop and the
+radio delay are a first-order lag: d(a)/dt = alpha * (u - a), alpha = 5.5759 1/s for the Crazyflie 2.1.
+Linearised at hover, u_x = g * pitch and u_y = -g * roll (eq. 1, angles in radians).
+
+This module is the drone's physics, not the hunting algorithm: the simulator integrates with it and the agent
+predicts with it, so there is exactly one copy of the model.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+ALPHA = 5.5759  # 1/s, Crazyflie 2.1 attitude + actuation lag (paper, Sec. II-A)
+G = 9.81  # m/s^2
+DT = 0.1  # s, default control period: the rate agents publish setpoints at
+MAX_TILT_DEG = 15.0  # attitude limit; g * 15 deg (linearised) = 2.57 m/s^2 of horizontal acceleration
+HEIGHT = 1.0  # m, default flight height held by the onboard z-distance controller
+
+
+def continuous_model(alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of eq. 3."""
+    a = np.zeros((6, 6))
+    a[0, 2] = a[1, 3] = 1.0
+    a[2, 4] = a[3, 5] = 1.0
+    a[4, 4] = a[5, 5] = -alpha
+    b = np.zeros((6, 2))
+    b[4, 0] = b[5, 1] = alpha
+    return a, b
+
+
+@functools.lru_cache(maxsize=32)
+def discrete_model(dt: float = DT, alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+    """(F_x, F_u) of eq. 5: exact zero-order-hold discretisation through the matrix exponential."""
+    a, b = continuous_model(alpha)
+    m = np.zeros((8, 8))
+    m[:6, :6] = a
+    m[:6, 6:] = b
+    e = expm(m * dt)
+    fx, fu = e[:6, :6], e[:6, 6:]
+    fx.setflags(write=False)
+    fu.setflags(write=False)
+    return fx, fu
+
+
+def axis_model(dt: float = DT, alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+    """The same model for one axis: state [p, v, a], input u (3x3, 3x1). The two axes are identical and
+    decoupled, which is what makes the polar rotation of eqs. 10-13 exact for the input."""
+    fx, fu = discrete_model(dt, alpha)
+    idx = [0, 2, 4]
+    return fx[np.ix_(idx, idx)].copy(), fu[idx, 0:1].copy()
+
+
+def step(states: np.ndarray, u: np.ndarray, dt: float = DT, alpha: float = ALPHA) -> np.ndarray:
+    """Advance states (..., 6) under inputs (..., 2) held for dt."""
+    fx, fu = discrete_model(dt, alpha)
+    return states @ fx.T + u @ fu.T
+
+
+def max_acceleration(max_tilt_deg: float = MAX_TILT_DEG, g: float = G) -> float:
+    return g * math.radians(max_tilt_deg)
+
+
+def acceleration_to_setpoint(
+    u: np.ndarray, yaw_deg: float = 0.0, max_tilt_deg: float = MAX_TILT_DEG, g: float = G
+) -> tuple[float, float, bool]:
+    """World-frame desired acceleration -> (roll_deg, pitch_deg, clamped).
+
+    The acceleration is rotated into the body frame by the yaw (the paper's remark after eq. 5), then eq. 1
+    is inverted: pitch = u_x / g, roll = -u_y / g. Each angle is clamped to +-max_tilt_deg.
+    """
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    ux_body = c * float(u[0]) + s * float(u[1])
+    uy_body = -s * float(u[0]) + c * float(u[1])
+    pitch = math.degrees(ux_body / g)
+    roll = -math.degrees(uy_body / g)
+    clamped_pitch = min(max(pitch, -max_tilt_deg), max_tilt_deg)
+    clamped_roll = min(max(roll, -max_tilt_deg), max_tilt_deg)
+    clamped = clamped_pitch != pitch or clamped_roll != roll
+    return clamped_roll + 0.0, clamped_pitch + 0.0, clamped
+
+
+def setpoint_to_acceleration(roll_deg: float, pitch_deg: float, yaw_deg: float = 0.0, g: float = G) -> np.ndarray:
+    """(roll_deg, pitch_deg) -> world-frame desired acceleration; the exact inverse of the above."""
+    ux_body = g * math.radians(pitch_deg)
+    uy_body = -g * math.radians(roll_deg)
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return np.array([c * ux_body - s * uy_body, s * ux_body + c * uy_body])

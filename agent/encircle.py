@@ -1,0 +1,180 @@
+"""Target encirclement (Sec. III-A): polar error coordinates, the angle assignment, the joint LQR law.
+
+All functions take every agent at once (arrays with a leading N axis): agent i's input needs everyone's radial
+error through the simultaneity cost, and the prediction of Algorithm 3 steps all agents together.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from dataclasses import dataclass
+
+from agent.dynamics import step
+from agent.limits import limit_input
+from agent.lqr import EncirclementWeights, encirclement_gain, joint_encirclement_gain
+
+
+@dataclass(frozen=True)
+class EncirclementLaw:
+    """Everything the law needs besides the state: the two joint-gain blocks and the limits."""
+
+    k_self: np.ndarray
+    k_other: np.ndarray
+    arc_sat: float
+    v_max: float
+    a_max: float
+
+    @staticmethod
+    def build(n: int, weights: EncirclementWeights, dt: float, alpha: float, v_max: float, a_max: float) -> "EncirclementLaw":
+        k_self, k_other = joint_encirclement_gain(n, weights, dt, alpha)
+        arc = arc_saturation(encirclement_gain(weights, dt, alpha), v_max)
+        return EncirclementLaw(k_self, k_other, arc, v_max, a_max)
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def slot_angles(n: int) -> np.ndarray:
+    """The desired angles: multiples of 2 pi / N."""
+    return 2 * np.pi * np.arange(n) / n
+
+
+def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Slot index for each agent minimising the total absolute angle difference (Hungarian algorithm).
+
+    Deterministic for the same input, so every agent process computes the same assignment from the same state.
+    """
+    n = len(positions)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    d = positions - target
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    cost = np.abs(wrap(phi[:, None] - slot_angles(n)[None, :]))
+    rows, cols = linear_sum_assignment(cost)
+    slots = np.empty(n, dtype=np.int64)
+    slots[rows] = cols
+    return slots
+
+
+def polar_errors(
+    states: np.ndarray,
+    target_p: np.ndarray,
+    target_v: np.ndarray,
+    target_a: np.ndarray,
+    phi_d: np.ndarray,
+    r_d: float,
+    arc_sat: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(E, phi): the error vector of eq. 12 for each agent (N, 6) and its polar angle (N,).
+
+    Coordinates are relative to the target, so a moving target's ring moves with it; the desired radius and
+    angles are constant (r_d' = phi_d' = 0).
+
+    `arc_sat` clips the arc error e_phi = r (phi - phi_d) to +-arc_sat. Far from the target the arc error is
+    huge (r pi for the opposite slot) and would make the agent circle at a large radius; clipped, it spirals
+    in and goes round near the ring where the arc is short. The angle error is clipped before eq. 12 is formed,
+    so the velocity and acceleration rows stay exact derivatives of the clipped error. The radial error is
+    never clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
+    """
+    p = states[:, 0:2] - target_p
+    v = states[:, 2:4] - target_v
+    a = states[:, 4:6] - target_a
+    r = np.maximum(np.hypot(p[:, 0], p[:, 1]), 1e-6)
+    phi = np.arctan2(p[:, 1], p[:, 0])
+    cross_pv = p[:, 0] * v[:, 1] - p[:, 1] * v[:, 0]
+    cross_pa = p[:, 0] * a[:, 1] - p[:, 1] * a[:, 0]
+    rdot = np.einsum("ij,ij->i", p, v) / r
+    phidot = cross_pv / r**2
+    rddot = (np.einsum("ij,ij->i", v, v) + np.einsum("ij,ij->i", p, a)) / r - rdot**2 / r
+    phiddot = cross_pa / r**2 - 2 * rdot * phidot / r
+    dphi = wrap(phi - phi_d)
+    if math.isfinite(arc_sat):
+        dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
+    e = np.stack(
+        [
+            r - r_d,
+            r * dphi,
+            rdot,
+            rdot * dphi + r * phidot,
+            rddot,
+            rddot * dphi + 2 * rdot * phidot + r * phiddot,
+        ],
+        axis=1,
+    )
+    return e, phi
+
+
+def arc_saturation(k_single: np.ndarray, v_max: float) -> float:
+    """arc_sat at which the clipped tangential pull balances the tangential damping at v_max."""
+    return v_max * abs(k_single[1, 3] / k_single[1, 1])
+
+
+def polar_inputs(e: np.ndarray, phi: np.ndarray, k_self: np.ndarray, k_other: np.ndarray) -> np.ndarray:
+    """World-frame inputs for every agent from the joint gain (eqs. 19, 23), rotated back by eqs. 10-11:
+    u'_i = K_self e_i + K_other sum_{j != i} e_j."""
+    total = e.sum(axis=0)
+    u_polar = e @ k_self.T + (total[None, :] - e) @ k_other.T  # (N, 2): [u_r, u_phi]
+    c, s = np.cos(phi), np.sin(phi)
+    ux = c * u_polar[:, 0] - s * u_polar[:, 1]
+    uy = s * u_polar[:, 0] + c * u_polar[:, 1]
+    return np.stack([ux, uy], axis=1)
+
+
+def encirclement_inputs(
+    states: np.ndarray,
+    target_p: np.ndarray,
+    target_v: np.ndarray,
+    target_a: np.ndarray,
+    phi_d: np.ndarray,
+    r_d: float,
+    gains: "EncirclementLaw",
+) -> np.ndarray:
+    """The encirclement law for all agents: joint LQR on the polar errors, plus the target's acceleration as
+    feedforward (the errors are relative, so an agent must also accelerate with the target), then the speed
+    and attitude limits."""
+    e, phi = polar_errors(states, target_p, target_v, target_a, phi_d, r_d, gains.arc_sat)
+    u = polar_inputs(e, phi, gains.k_self, gains.k_other) + target_a
+    return limit_input(u, states, gains.v_max, gains.a_max)
+
+
+def predict_encirclement(
+    states: np.ndarray,
+    target_p: np.ndarray,
+    target_v: np.ndarray,
+    phi_d: np.ndarray,
+    r_d: float,
+    gains: "EncirclementLaw",
+    steps: int,
+    dt: float,
+) -> np.ndarray:
+    """Positions (steps + 1, N, 2) of all agents following the encirclement law, with the target at constant
+    velocity (Algorithm 3, step 1)."""
+    out = np.empty((steps + 1, len(states), 2))
+    x = states.copy()
+    out[0] = x[:, 0:2]
+    zero = np.zeros(2)
+    for k in range(steps):
+        tp = target_p + target_v * (k * dt)
+        u = encirclement_inputs(x, tp, target_v, zero, phi_d, r_d, gains)
+        x = step(x, u, dt)
+        out[k + 1] = x[:, 0:2]
+    return out
+
+
+def in_ring(positions: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: float, eps_r: float, eps_phi: float) -> np.ndarray:
+    """Eqs. 8-9 per agent for a given assignment."""
+    d = positions - target
+    r = np.hypot(d[:, 0], d[:, 1])
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    return (np.abs(r - r_d) <= eps_r) & (np.abs(wrap(phi - phi_d)) <= eps_phi)
+
+
+def arrival_spread(times: np.ndarray) -> float:
+    t = np.asarray(times, dtype=float)
+    return float(np.nanmax(t) - np.nanmin(t)) if len(t) else math.nan

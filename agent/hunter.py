@@ -1,0 +1,227 @@
+"""Algorithm 3 for one agent: from a world state and a reservation table to a Crazyflie setpoint.
+
+    intent = hunter.prepare(world)        # steps 1-10: assignment, prediction, beta / plan / encircle
+    setpoint = hunter.act(world, intent, table)   # steps 11-16: claim, plan in priority order, track
+
+`prepare` is pure given the world state. `act` talks to the table only through `claims` and `claim`. Encircling
+(and beta) agents claim their predicted path with priority (0, id) and planners with (1, id), so when the
+claims are granted in priority order every planner sees every non-planner's path (step 11) and every
+higher-ranked planner's (Algorithm 2). In one process that order is a sort; across processes the coordinator
+enforces it.
+
+What every agent computes identically from the same world state (the angle assignment, the joint prediction,
+the cost grid) sits in a `Forecast`; agents sharing a process share it through a `ForecastCache`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent import costgrid, planner
+from agent.avoidance import beta_input, surface_distances
+from agent.dynamics import acceleration_to_setpoint
+from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
+from agent.limits import limit_input
+from agent.lqr import tracking_gain
+from agent.messages import Setpoint
+from agent.params import Params
+from agent.planner import Claim, SlotTable
+from agent.tracking import spline_reference, tracking_input
+from world.messages import WorldState
+
+ENCIRCLE_CLASS, PLAN_CLASS = 0, 1
+
+
+@dataclass
+class Forecast:
+    """Algorithm 3, step 1, and Algorithm 1: what follows from one world state for all agents."""
+
+    world: WorldState
+    params: Params
+    phi_d: np.ndarray  # (N,) desired angle of each agent row
+    law: EncirclementLaw
+    predicted: np.ndarray  # (steps + 1, N, 2) encirclement prediction at control steps
+    obstacles: np.ndarray  # (steps + 1, M, 2) constant-velocity prediction
+    _blocked: np.ndarray | None = field(default=None, repr=False)
+
+    @staticmethod
+    def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
+        n = len(world.agent_ids)
+        law = EncirclementLaw.build(n, params.weights, params.dt, params.alpha, params.v_max, params.a_max)
+        steps = params.predict_steps
+        predicted = predict_encirclement(
+            world.agent_states, world.target_position, world.target_velocity, phi_d, world.ring.radius, law, steps, params.dt
+        )
+        t = params.dt * np.arange(steps + 1)
+        obstacles = world.obstacle_positions[None] + t[:, None, None] * world.obstacle_velocities[None]
+        return Forecast(world, params, phi_d, law, predicted, obstacles)
+
+    @property
+    def grid(self) -> costgrid.Grid:
+        return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
+
+    def blocked(self) -> np.ndarray:
+        """Blocked cells per planner layer (L, nx, ny) - computed on first use, once per world state."""
+        if self._blocked is None:
+            p, w = self.params, self.world
+            radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
+            t = p.dt_plan * np.arange(p.layers)
+            centers = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+            self._blocked = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
+        return self._blocked
+
+    def goal_cell(self, row: int) -> tuple[int, int]:
+        """Where the planner leads an agent at t_f: the target's cell (the paper) or the agent's own slot on
+        the ring (plan_goal = "slot"), both predicted at constant velocity."""
+        p, w = self.params, self.world
+        t_f = p.dt_plan * (p.layers - 1)
+        goal = w.target_position + t_f * w.target_velocity
+        if p.plan_goal == "slot":
+            goal = goal + w.ring.radius * np.array([np.cos(self.phi_d[row]), np.sin(self.phi_d[row])])
+        ix, iy = self.grid.cell_of(goal)
+        return int(ix), int(iy)
+
+    def layer_cells(self, row: int) -> np.ndarray:
+        """Agent row's predicted encirclement path as grid cells at the planner layers."""
+        pts = self.predicted[:: self.params.layer_stride, row][: self.params.layers]
+        return self.grid.cell_of(pts)
+
+    def interacts(self, row: int) -> bool:
+        """Algorithm 3, step 5: would the encirclement law bring this agent within the beta range of an
+        obstacle, a wall or another agent (all following the same law) inside the window? Of two agents
+        predicted to meet, only the later in priority order (larger id) plans: it routes around the other's
+        claimed path while the other keeps encircling."""
+        w = self.world
+        own = self.predicted[:, row]
+        gaps = surface_distances(own, self.obstacles, w.obstacle_radii, w.arena)
+        if np.any(gaps < w.agent_radii[row] + self.params.predict_gap):
+            return True
+        others = w.agent_ids < w.agent_ids[row]
+        d = np.linalg.norm(self.predicted[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
+        return bool(np.any(d < w.agent_radii[row] + self.params.predict_gap))
+
+
+class ForecastCache:
+    """One Forecast per (tick, assignment); agents that share a process share the work."""
+
+    def __init__(self) -> None:
+        self._value: Forecast | None = None
+
+    def get(self, world: WorldState, phi_d: np.ndarray, params: Params) -> Forecast:
+        v = self._value
+        if v is None or v.world is not world or v.params is not params or not np.array_equal(v.phi_d, phi_d):
+            self._value = Forecast.build(world, phi_d, params)
+        return self._value
+
+
+@dataclass
+class Intent:
+    mode: str  # "encircle", "beta", "plan", "hover"
+    priority: tuple
+    u: np.ndarray | None  # decided input for the non-planning modes
+    forecast: Forecast | None
+    row: int
+
+
+class Hunter:
+    def __init__(self, agent_id: int, params: Params = Params(), cache: ForecastCache | None = None) -> None:
+        self.agent_id = int(agent_id)
+        self.params = params
+        self.cache = cache if cache is not None else ForecastCache()
+        self._members: tuple[int, ...] | None = None
+        self._phi_d: np.ndarray | None = None
+        self.path: np.ndarray | None = None  # last planned path, positions (L, 2), for status and plots
+
+    def assignment(self, world: WorldState) -> np.ndarray:
+        """Desired angle of every agent row, by the Hungarian algorithm; redone only when the set of agents
+        changes, so it is stable through the hunt and identical in every agent that saw the same state."""
+        members = tuple(int(a) for a in world.agent_ids)
+        if members != self._members:
+            slots = assign_slots(world.agent_states[:, 0:2], world.target_position)
+            self._phi_d = slot_angles(len(members))[slots]
+            self._members = members
+        return self._phi_d
+
+    def prepare(self, world: WorldState) -> Intent:
+        row = world.index_of(self.agent_id)
+        if world.stale:
+            return Intent("hover", (ENCIRCLE_CLASS, self.agent_id), np.zeros(2), None, row)
+        fc = self.cache.get(world, self.assignment(world), self.params)
+        state = world.agent_states[row]
+        others = np.arange(len(world.agent_ids)) != row
+        centers = np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]])
+        radii = np.concatenate([world.obstacle_radii, world.agent_radii[others]])
+        vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
+        u_beta, active = beta_input(state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, self.params.beta)
+        if active:
+            u = limit_input(u_beta[None], state[None], self.params.v_max, self.params.a_max)[0]
+            return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
+        if fc.interacts(row):
+            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row)
+        u = encirclement_inputs(
+            world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
+            fc.phi_d, world.ring.radius, fc.law,
+        )[row]
+        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
+
+    def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Setpoint:
+        mode, u = intent.mode, intent.u
+        fc = intent.forecast
+        if mode in ("encircle", "beta"):
+            self.path = None
+            _claim_prefix(table, world.tick, self.agent_id, intent.priority, fc.layer_cells(intent.row))
+        elif mode == "plan":
+            u = self._plan_and_track(world, intent, table)
+            if u is None:  # walled in: fall back to the encirclement law; beta still guards
+                mode = "encircle"
+                u = encirclement_inputs(
+                    world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
+                    fc.phi_d, world.ring.radius, fc.law,
+                )[intent.row]
+        return self.setpoint(world.tick, u, mode)
+
+    def step(self, world: WorldState, table: SlotTable) -> Setpoint:
+        return self.act(world, self.prepare(world), table)
+
+    def setpoint(self, tick: int, u: np.ndarray, mode: str) -> Setpoint:
+        roll, pitch, _ = acceleration_to_setpoint(u, 0.0, self.params.max_tilt_deg)
+        return Setpoint(self.agent_id, int(tick), roll, pitch, 0.0, self.params.height, mode)
+
+    def _plan_and_track(self, world: WorldState, intent: Intent, table: SlotTable) -> np.ndarray | None:
+        fc, p, row = intent.forecast, self.params, intent.row
+        blocked, goal = fc.blocked(), fc.goal_cell(row)
+        grid = fc.grid
+        state = world.agent_states[row]
+        start = grid.cell_of(state[0:2])
+        for _ in range(2):  # a refused claim (a race with another process) gets one fresh try
+            claims = table.claims(world.tick, before=intent.priority)
+            reserved = planner.footprint_mask(blocked.shape, claims, self.agent_id, p.footprint)
+            cells = planner.plan(blocked, reserved, start, goal, p.j_t, p.j_s)
+            if cells is None:
+                return None
+            if table.claim(world.tick, self.agent_id, intent.priority, cells):
+                break
+        else:
+            return None
+        waypoints = grid.center(cells)
+        self.path = waypoints
+        ref, jerk = spline_reference(state, waypoints, p.dt_plan, 0.0)
+        u = tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha)
+        return limit_input(u[None], state[None], p.v_max, p.a_max)[0]
+
+
+def _claim_prefix(table: SlotTable, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> None:
+    """Claim a predicted path; if part of it is taken, claim the longest prefix that is free."""
+    if table.claim(round_id, agent_id, priority, cells):
+        return
+    taken = table.claims(round_id)
+    for n in range(len(cells) - 1, 0, -1):
+        prefix = cells[:n]
+        if not any(planner.conflicts(prefix, c.cells) for c in taken if c.agent_id != agent_id):
+            table.claim(round_id, agent_id, priority, prefix)
+            return
+
+
+__all__ = ["Hunter", "Intent", "Forecast", "ForecastCache", "Claim"]

@@ -1,0 +1,25 @@
+"""Input limits shared by every mode of Algorithm 3: the speed limit and the attitude limit."""
+
+from __future__ import annotations
+
+import numpy as np
+
+SPEED_GAIN = 2.0  # 1/s: how hard the speed limit pulls back; with the lag alpha it is well damped (zeta ~ 0.8)
+
+
+def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """Scale rows of v (..., 2) down to at most `limit` in norm."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
+
+
+def limit_input(u: np.ndarray, states: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
+    """Cap the component of u (N, 2) along each agent's velocity at SPEED_GAIN (v_max - |v|), so no agent
+    speeds up past v_max (braking is never cut), then cap |u| at a_max (the attitude limit)."""
+    v = states[:, 2:4]
+    speed = np.hypot(v[:, 0], v[:, 1])
+    vhat = v / np.maximum(speed, 1e-9)[:, None]
+    along = np.einsum("ij,ij->i", u, vhat)
+    cap = SPEED_GAIN * (v_max - speed)
+    excess = np.where(speed > 1e-9, np.maximum(along - cap, 0.0), 0.0)
+    return clip_norm(u - excess[:, None] * vhat, a_max)

@@ -1,0 +1,110 @@
+"""Every LQR gain of the project, from the discrete algebraic Riccati equation (eqs. 14-18, 20-23).
+
+- `encirclement_gain`: one agent's polar-error LQR (eqs. 14-19), a 2x6 gain on e_i.
+- `joint_encirclement_gain`: the joint LQR over N agents with the simultaneity cost k_s (eqs. 20-23); by
+  symmetry it is fully described by two 2x6 blocks, the agent's own (K_self) and the one applied to each other
+  agent's error (K_other): u'_i = K_self e_i + K_other sum_{j != i} e_j.
+- `tracking_gain`: the Cartesian LQR that tracks the planner's spline (Sec. III-D).
+
+Gains (all in docs/gains.md with the reasons):
+  k_r = 2, k_phi = 1      the paper's ratio k_r / k_phi in [1, 2] (worst-case arc pi r versus radial r)
+  k_rdot = k_phidot = 0.5 damp the approach without slowing it much
+  k_rddot = k_phiddot = 0.01  acceleration is nearly free; the lag already smooths it
+  k_u = 1.5               sets the bandwidth: ~3.5 s to settle from 1 m of error, well inside the 2.57 m/s^2 limit
+  k_s = 4                 strong enough that the agents reach the ring together (Fig. 1 test), see tests
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from agent.dynamics import ALPHA, DT, discrete_model
+
+
+@dataclass(frozen=True)
+class EncirclementWeights:
+    k_r: float = 2.0
+    k_phi: float = 1.0
+    k_rdot: float = 0.5
+    k_phidot: float = 0.5
+    k_rddot: float = 0.01
+    k_phiddot: float = 0.01
+    k_u: float = 1.5
+    k_s: float = 4.0
+
+    def c_e(self) -> np.ndarray:
+        """eq. 14; the error ordering is eq. 12's: [e_r, e_phi, de_r, de_phi, dde_r, dde_phi]."""
+        return np.diag([self.k_r, self.k_phi, self.k_rdot, self.k_phidot, self.k_rddot, self.k_phiddot])
+
+    def c_u(self) -> np.ndarray:
+        """eq. 15"""
+        return self.k_u * np.eye(2)
+
+
+@dataclass(frozen=True)
+class TrackingWeights:
+    track_p: float = 4.0
+    track_v: float = 1.0
+    track_a: float = 0.01
+    track_u: float = 0.5
+
+
+def dlqr(fx: np.ndarray, fu: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, P) with P the DARE solution (eq. 17) and K = -(R + Fu' P Fu)^-1 Fu' P Fx (eq. 18), so u = K e."""
+    p = solve_discrete_are(fx, fu, q, r)
+    k = -np.linalg.solve(r + fu.T @ p @ fu, fu.T @ p @ fx)
+    return k, p
+
+
+def simultaneity_matrix(n: int, k_s: float) -> np.ndarray:
+    """C_s of eqs. 21-23: (k_s / N) (N I - 1 1^T), acting on the stacked radial errors e_r."""
+    return (k_s / n) * (n * np.eye(n) - np.ones((n, n)))
+
+
+@functools.lru_cache(maxsize=64)
+def encirclement_gain(weights: EncirclementWeights = EncirclementWeights(), dt: float = DT, alpha: float = ALPHA) -> np.ndarray:
+    fx, fu = discrete_model(dt, alpha)
+    k, _ = dlqr(fx, fu, weights.c_e(), weights.c_u())
+    k.setflags(write=False)
+    return k
+
+
+def joint_system(n: int, weights: EncirclementWeights, dt: float = DT, alpha: float = ALPHA):
+    """(F, G, Q, R) of the joint problem: N copies of eq. 13 plus the simultaneity cost on the e_r's."""
+    fx, fu = discrete_model(dt, alpha)
+    f = np.kron(np.eye(n), fx)
+    g = np.kron(np.eye(n), fu)
+    select_r = np.zeros((n, 6 * n))
+    select_r[np.arange(n), 6 * np.arange(n)] = 1.0
+    q = np.kron(np.eye(n), weights.c_e()) + select_r.T @ simultaneity_matrix(n, weights.k_s) @ select_r
+    r = np.kron(np.eye(n), weights.c_u())
+    return f, g, q, r
+
+
+@functools.lru_cache(maxsize=64)
+def joint_encirclement_gain(
+    n: int, weights: EncirclementWeights = EncirclementWeights(), dt: float = DT, alpha: float = ALPHA
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K_self, K_other), each 2x6. With k_s = 0 K_other is zero and K_self the single-agent gain."""
+    if n == 1 or weights.k_s == 0.0:
+        return encirclement_gain(weights, dt, alpha), np.zeros((2, 6))
+    k, _ = dlqr(*joint_system(n, weights, dt, alpha))
+    k_self, k_other = k[0:2, 0:6].copy(), k[0:2, 6:12].copy()
+    k_self.setflags(write=False)
+    k_other.setflags(write=False)
+    return k_self, k_other
+
+
+@functools.lru_cache(maxsize=16)
+def tracking_gain(weights: TrackingWeights = TrackingWeights(), dt: float = DT, alpha: float = ALPHA) -> np.ndarray:
+    """2x6 gain on the Cartesian error [x - x_ref, y - y_ref, vx - vx_ref, ..., ay - ay_ref]."""
+    fx, fu = discrete_model(dt, alpha)
+    w = weights
+    q = np.diag([w.track_p, w.track_p, w.track_v, w.track_v, w.track_a, w.track_a])
+    k, _ = dlqr(fx, fu, q, w.track_u * np.eye(2))
+    k.setflags(write=False)
+    return k

@@ -1,0 +1,80 @@
+"""Every tunable number of the agent, in one frozen dataclass. docs/gains.md says why each has its value.
+
+`Params.with_overrides({"k_s": 0})` is how the command line's `--param NAME=VALUE` reaches it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from agent import dynamics
+from agent.avoidance import BetaParams
+from agent.lqr import EncirclementWeights, TrackingWeights
+
+
+@dataclass(frozen=True)
+class Params:
+    dt: float = dynamics.DT  # s, control period
+    alpha: float = dynamics.ALPHA
+    max_tilt_deg: float = dynamics.MAX_TILT_DEG
+    v_max: float = 1.5  # m/s, the same speed limit the ORCA baseline gets
+    height: float = dynamics.HEIGHT  # m
+    weights: EncirclementWeights = field(default_factory=EncirclementWeights)
+    tracking: TrackingWeights = field(default_factory=TrackingWeights)
+    beta: BetaParams = field(default_factory=BetaParams)
+    window: float = 3.0  # s, t_w: prediction and planning window (paper: 3 s)
+    dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
+    cell: float = 0.25  # m, planner grid resolution
+    plan_margin: float = 0.15  # m, obstacle inflation beyond the agent radius in the grid
+    footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
+    j_t: float = 1.0  # time cost per layer (eq. 27)
+    j_s: float = 1.0  # step cost per move (eq. 27)
+    plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
+    predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction (= beta range)
+
+    @property
+    def a_max(self) -> float:
+        return dynamics.max_acceleration(self.max_tilt_deg)
+
+    @property
+    def layers(self) -> int:
+        return int(round(self.window / self.dt_plan)) + 1
+
+    @property
+    def predict_steps(self) -> int:
+        return int(round(self.window / self.dt))
+
+    @property
+    def layer_stride(self) -> int:
+        """Control steps per planner layer."""
+        return int(round(self.dt_plan / self.dt))
+
+    def with_overrides(self, values: dict[str, float]) -> "Params":
+        """Set fields by name; nested ones too ("k_s", "c1", "k_p" reach the weight groups). Unknown names
+        raise KeyError naming the field."""
+        top, groups = {}, {"weights": {}, "tracking": {}, "beta": {}}
+        for name, value in values.items():
+            if name in {f.name for f in dataclasses.fields(self)} and name not in groups:
+                top[name] = value if isinstance(getattr(self, name), str) else type(getattr(self, name))(value)
+                continue
+            for group in groups:
+                sub = getattr(self, group)
+                if name in {f.name for f in dataclasses.fields(sub)}:
+                    groups[group][name] = float(value)
+                    break
+            else:
+                raise KeyError(name)
+        out = dataclasses.replace(self, **top)
+        for group, vals in groups.items():
+            if vals:
+                out = dataclasses.replace(out, **{group: dataclasses.replace(getattr(out, group), **vals)})
+        return out
+
+    @staticmethod
+    def names() -> list[str]:
+        p = Params()
+        names = [f.name for f in dataclasses.fields(p) if f.name not in ("weights", "tracking", "beta")]
+        for group in ("weights", "tracking", "beta"):
+            names += [f.name for f in dataclasses.fields(getattr(p, group))]
+        return names

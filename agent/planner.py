@@ -1,0 +1,121 @@
+"""The multi-agent planner (Algorithm 2) as one agent's share of it: read the reservation table, plan through
+the cost grid around what higher-priority agents claimed, claim the path.
+
+Algorithm 2 sets the cells of each higher-priority path to infinity in J and searches forward by eq. 29.
+Here the claimed cells (grown by the agent footprint, see `footprint`) are blocked in the agent's own copy of
+the grid and the backward pass of eq. 28 is rerun over the window, so the forward search of eq. 29 never
+walks into a dead end: it is the exact optimum given the reservations. The base grid is never modified
+(Algorithm 2, step 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from agent.costgrid import ACTIONS, INF, cost_grid
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One agent's path for one planning round: cells (T + 1, 2) at layers 0..T."""
+
+    agent_id: int
+    priority: tuple
+    cells: np.ndarray
+
+
+class SlotTable(Protocol):
+    """What an agent needs of the reservation table (the coordinator's, or a local one in-process)."""
+
+    def claims(self, round_id: int, before: tuple | None = None) -> Sequence[Claim]:
+        """Claims of this round with priority strictly better (smaller) than `before` (all if None)."""
+
+    def claim(self, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> bool:
+        """Book the path; False if it would double-book a (layer, cell) slot or swap cells with a claim."""
+
+
+def footprint_mask(shape: tuple[int, int, int], claims: Sequence[Claim], exclude: int, radius: int) -> np.ndarray:
+    """Layers x cells blocked by others' claims: each claimed cell grown by `radius` cells (Chebyshev), so two
+    agents' planned cells are always at least radius + 1 cells apart. With 0.25 m cells and radius 1 that is
+    0.5 m between centres, more than the 0.4 m of two 0.2 m agents."""
+    layers, nx, ny = shape
+    mask = np.zeros(shape, dtype=bool)
+    offs = np.arange(-radius, radius + 1)
+    for c in claims:
+        if c.agent_id == exclude:
+            continue
+        cells = c.cells[:layers]
+        n = np.arange(len(cells))
+        ix = cells[:, 0, None, None] + offs[None, :, None]
+        iy = cells[:, 1, None, None] + offs[None, None, :]
+        ix, iy = np.broadcast_arrays(ix, iy)
+        nn = np.broadcast_to(n[:, None, None], ix.shape)
+        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        mask[nn[ok], ix[ok], iy[ok]] = True
+    return mask
+
+
+def plan(
+    blocked: np.ndarray,
+    reserved: np.ndarray,
+    start: np.ndarray,
+    goal: tuple[int, int],
+    j_t: float = 1.0,
+    j_s: float = 1.0,
+) -> np.ndarray | None:
+    """Cells (L, 2) from `start` at layer 0 towards `goal`, avoiding `blocked` obstacles and cells `reserved`
+    by higher-priority agents; None if not even the first step is possible.
+
+    The wavefront of J(t_f) treats the cells reserved at t_f as obstacles too, so an agent is led around one
+    that sits on the ring rather than told to wait for it beyond the window. The start cell is never refused
+    (the agent is there).
+    """
+    occupied = blocked | reserved
+    occupied[0] = False
+    j = cost_grid(occupied, _mask(blocked.shape[1:], goal), j_t, j_s)
+    return extract(j, start, j_t, j_s)
+
+
+def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:
+    m = np.zeros(shape, dtype=bool)
+    m[cell] = True
+    return m
+
+
+def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float) -> np.ndarray | None:
+    """Forward search of eq. 29: at each layer the action attaining the minimum of eq. 28. Waiting now and
+    moving later often cost the same; such ties go to the action whose cell is nearer the goal by the
+    wavefront (J at t_f), so the agent makes progress now instead of putting it off beyond the receding
+    window; remaining ties by action order (stay, +x, -x, +y, -y). A path stops at a dead end by staying."""
+    layers, nx, ny = j.shape
+    path = np.empty((layers, 2), dtype=np.int64)
+    path[0] = start
+    cost = np.array([j_t] + [j_s + j_t] * 4)
+    for n in range(1, layers):
+        cand = path[n - 1] + ACTIONS
+        ok = (cand[:, 0] >= 0) & (cand[:, 0] < nx) & (cand[:, 1] >= 0) & (cand[:, 1] < ny)
+        vals = np.full(len(ACTIONS), INF)
+        togo = np.full(len(ACTIONS), INF)
+        vals[ok] = j[n, cand[ok, 0], cand[ok, 1]] + cost[ok]
+        togo[ok] = j[-1, cand[ok, 0], cand[ok, 1]]
+        best_val = vals.min()
+        if not np.isfinite(best_val):
+            if n == 1:
+                return None
+            path[n:] = path[n - 1]
+            break
+        tied = np.flatnonzero(vals <= best_val + 1e-9)
+        path[n] = cand[tied[np.argmin(togo[tied])]]
+    return path
+
+
+def conflicts(cells: np.ndarray, other: np.ndarray) -> bool:
+    """True if two paths share a (layer, cell) slot or swap cells between two consecutive layers."""
+    n = min(len(cells), len(other))
+    a, b = cells[:n], other[:n]
+    if np.any(np.all(a == b, axis=1)):
+        return True
+    return bool(np.any(np.all(a[:-1] == b[1:], axis=1) & np.all(a[1:] == b[:-1], axis=1)))

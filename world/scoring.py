@@ -1,0 +1,109 @@
+"""Scoring an episode from the world states alone: capture (eqs. 8-9), collisions, separations, path length.
+
+Capture needs no knowledge of the agents' angle assignment: an agent is "in the ring" when its radius is within
+eps_r of r_d and its angle within eps_phi of one of the N slots k 2 pi / N; the swarm has captured when every
+agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous).
+A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
+(distance below the sum of radii, or the agent's disc crossing the arena boundary).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from world.messages import WorldState
+
+
+class Scorer:
+    def __init__(self) -> None:
+        self.capture_time: float | None = None
+        self.agent_capture_times: dict[int, float] = {}
+        self.collisions = 0
+        self.collision_log: list[tuple[float, str, int, int]] = []
+        self.min_agent_separation = math.inf  # centre to centre
+        self.min_agent_clearance = math.inf  # surface to surface
+        self.min_obstacle_clearance = math.inf  # surface to surface
+        self.min_wall_clearance = math.inf
+        self.path_length: dict[int, float] = {}
+        self._last_pos: dict[int, np.ndarray] = {}
+        self._touching: set[tuple[str, int, int]] = set()
+        self.in_ring_now = False
+
+    def update(self, w: WorldState) -> None:
+        pos = w.agent_states[:, 0:2]
+        ids = [int(a) for a in w.agent_ids]
+        for i, a in enumerate(ids):
+            if a in self._last_pos:
+                self.path_length[a] = self.path_length.get(a, 0.0) + float(np.linalg.norm(pos[i] - self._last_pos[a]))
+            else:
+                self.path_length.setdefault(a, 0.0)
+            self._last_pos[a] = pos[i].copy()
+        touching: set[tuple[str, int, int]] = set()
+        n = len(ids)
+        if n > 1:
+            d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+            iu = np.triu_indices(n, 1)
+            sep = d[iu]
+            clear = sep - (w.agent_radii[:, None] + w.agent_radii[None])[iu]
+            self.min_agent_separation = min(self.min_agent_separation, float(sep.min()))
+            self.min_agent_clearance = min(self.min_agent_clearance, float(clear.min()))
+            for k in np.flatnonzero(clear < 0):
+                touching.add(("agent", ids[iu[0][k]], ids[iu[1][k]]))
+        if len(w.obstacle_radii) and n:
+            gap = np.linalg.norm(pos[:, None] - w.obstacle_positions[None], axis=-1) - w.agent_radii[:, None] - w.obstacle_radii[None]
+            self.min_obstacle_clearance = min(self.min_obstacle_clearance, float(gap.min()))
+            for i, k in zip(*np.nonzero(gap < 0)):
+                touching.add(("obstacle", ids[i], int(k)))
+        if n:
+            width, height = w.arena
+            walls = np.stack([pos[:, 0], width - pos[:, 0], pos[:, 1], height - pos[:, 1]], axis=1) - w.agent_radii[:, None]
+            self.min_wall_clearance = min(self.min_wall_clearance, float(walls.min()))
+            for i, k in zip(*np.nonzero(walls < 0)):
+                touching.add(("wall", ids[i], int(k)))
+        for event in sorted(touching - self._touching):
+            self.collisions += 1
+            self.collision_log.append((w.time, *event))
+        self._touching = touching
+        ok = ring_membership(w)
+        for i, a in enumerate(ids):
+            if ok[i] and a not in self.agent_capture_times:
+                self.agent_capture_times[a] = w.time
+        self.in_ring_now = bool(n) and bool(ok.all())
+        if self.in_ring_now and self.capture_time is None:
+            self.capture_time = w.time
+
+    def summary(self) -> dict:
+        def num(x: float) -> float | None:
+            return None if not math.isfinite(x) else round(float(x), 6)
+
+        return {
+            "captured": self.capture_time is not None,
+            "capture_time": None if self.capture_time is None else round(self.capture_time, 6),
+            "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
+            "path_length": round(sum(self.path_length.values()), 6),
+            "agent_path_lengths": {str(a): round(v, 6) for a, v in sorted(self.path_length.items())},
+            "min_agent_separation": num(self.min_agent_separation),
+            "min_agent_clearance": num(self.min_agent_clearance),
+            "min_obstacle_clearance": num(self.min_obstacle_clearance),
+            "min_wall_clearance": num(self.min_wall_clearance),
+            "collisions": self.collisions,
+        }
+
+
+def ring_membership(w: WorldState) -> np.ndarray:
+    """Per agent: within the ring tolerances of some slot, and that slot not shared with another agent."""
+    n = len(w.agent_ids)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    d = w.agent_states[:, 0:2] - w.target_position
+    r = np.hypot(d[:, 0], d[:, 1])
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    spacing = 2 * math.pi / n
+    slot = np.round(phi / spacing).astype(np.int64)
+    off = np.abs(phi - slot * spacing)
+    ok = (np.abs(r - w.ring.radius) <= w.ring.eps_r) & (off <= w.ring.eps_phi)
+    slot %= n
+    counts = np.bincount(slot[ok], minlength=n)
+    return ok & (counts[slot] == 1)
