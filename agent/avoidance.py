@@ -83,17 +83,29 @@ def beta_input(
     velocities: np.ndarray,
     arena: tuple[float, float],
     params: BetaParams = BetaParams(),
+    a_brake: float = 0.0,
+    alpha: float = 0.0,
 ) -> tuple[np.ndarray, bool]:
-    """(u_beta, active) for one agent (eq. 30). Active means some virtual agent is within d' = own radius +
-    gap, i.e. phi_beta is nonzero; outside that range u_beta is exactly zero."""
+    """(u_beta, active) for one agent (eq. 30). Active means some virtual agent is within its range d', i.e.
+    phi_beta is nonzero; outside every range u_beta is exactly zero.
+
+    d' = own radius + gap, as in the paper, plus (when a_brake > 0) the distance needed to stop the closing
+    speed v_c towards that virtual agent: v_c / alpha (the attitude lag) + v_c^2 / (2 a_brake). A fixed range
+    small enough not to disturb planned paths that pass obstacles is too small to stop a head-on approach at
+    full speed; this one is both.
+    """
     q_hat, p_hat = virtual_agents(q, p, centers, radii, velocities, arena)
     z = q_hat - q[None, :]
-    d_prime = own_radius + params.gap
-    near = np.hypot(z[:, 0], z[:, 1]) < d_prime
+    dist = np.hypot(z[:, 0], z[:, 1])
+    d_prime = np.full(len(z), own_radius + params.gap)
+    if a_brake > 0:
+        closing = np.maximum(np.einsum("ij,ij->i", p[None, :] - p_hat, z) / np.maximum(dist, 1e-9), 0.0)
+        d_prime = d_prime + closing / max(alpha, 1e-9) + closing**2 / (2 * a_brake)
+    near = dist < d_prime
     if not near.any():
         return np.zeros(2), False
     z, p_hat = z[near], p_hat[near]
-    d_beta = float(sigma_norm(np.array([d_prime]), params.eps))
+    d_beta = sigma_norm(d_prime[near, None], params.eps)
     zs = sigma_norm(z, params.eps)
     force = params.c1 * phi_beta(zs, d_beta, params.h)[:, None] * sigma_grad(z, params.eps)
     b = bump(zs / d_beta, params.h)[:, None]

@@ -123,6 +123,7 @@ class Intent:
     u: np.ndarray | None  # decided input for the non-planning modes
     forecast: Forecast | None
     row: int
+    u_beta: np.ndarray | None = None  # beta_mode "add": the active beta term, added to the mode's input
 
 
 class Hunter:
@@ -154,17 +155,21 @@ class Hunter:
         centers = np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]])
         radii = np.concatenate([world.obstacle_radii, world.agent_radii[others]])
         vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
-        u_beta, active = beta_input(state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, self.params.beta)
-        if active:
-            u = limit_input(u_beta[None], state[None], self.params.v_max, self.params.a_max)[0]
+        p = self.params
+        u_beta, active = beta_input(
+            state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta, p.a_max, p.alpha
+        )
+        if active and p.beta_mode == "replace":
+            u = limit_input(u_beta[None], state[None], p.v_max, p.a_max)[0]
             return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
+        boost = u_beta if active else None
         if fc.interacts(row):
-            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row)
+            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost)
         u = encirclement_inputs(
             world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
             fc.phi_d, world.ring.radius, fc.law,
         )[row]
-        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
+        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, boost)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Setpoint:
         mode, u = intent.mode, intent.u
@@ -180,6 +185,10 @@ class Hunter:
                     world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
                     fc.phi_d, world.ring.radius, fc.law,
                 )[intent.row]
+        if intent.u_beta is not None:
+            state = world.agent_states[intent.row]
+            u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
+            mode = "beta"
         return self.setpoint(world.tick, u, mode)
 
     def step(self, world: WorldState, table: SlotTable) -> Setpoint:
@@ -207,7 +216,7 @@ class Hunter:
             return None
         waypoints = grid.center(cells)
         self.path = waypoints
-        ref, jerk = spline_reference(state, waypoints, p.dt_plan, 0.0)
+        ref, jerk = spline_reference(waypoints, p.dt_plan, 0.0)
         u = tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha)
         return limit_input(u[None], state[None], p.v_max, p.a_max)[0]
 

@@ -47,7 +47,7 @@ class EncirclementWeights:
 
 @dataclass(frozen=True)
 class TrackingWeights:
-    track_p: float = 4.0
+    track_p: float = 10.0
     track_v: float = 1.0
     track_a: float = 0.01
     track_u: float = 0.5

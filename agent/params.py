@@ -26,11 +26,12 @@ class Params:
     window: float = 3.0  # s, t_w: prediction and planning window (paper: 3 s)
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
-    plan_margin: float = 0.15  # m, obstacle inflation beyond the agent radius in the grid
+    plan_margin: float = 0.2  # m, obstacle inflation beyond the agent radius in the grid
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
+    beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction (= beta range)
 
     @property
