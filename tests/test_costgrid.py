@@ -1,0 +1,98 @@
+import itertools
+from collections import deque
+
+import numpy as np
+
+from agent import costgrid as cg
+from agent.planner import extract
+
+
+def brute_force(blocked, j_final, j_t, j_s):
+    """J(n, c) by enumerating every action sequence from (n, c) to the last layer."""
+    layers, nx, ny = blocked.shape
+    j = np.full(blocked.shape, np.inf)
+    for n in range(layers):
+        for x, y in itertools.product(range(nx), range(ny)):
+            if blocked[n, x, y]:
+                continue
+            best = np.inf
+            for seq in itertools.product(range(5), repeat=layers - 1 - n):
+                cx, cy, cost, ok = x, y, 0.0, True
+                for m, a in enumerate(seq, start=n + 1):
+                    dx, dy = cg.ACTIONS[a]
+                    cx, cy = cx + dx, cy + dy
+                    if not (0 <= cx < nx and 0 <= cy < ny) or blocked[m, cx, cy]:
+                        ok = False
+                        break
+                    cost += j_t if a == 0 else j_s + j_t
+                if ok:
+                    best = min(best, cost + j_final[cx, cy])
+            j[n, x, y] = best
+    return j
+
+
+def bfs(free, seeds):
+    dist = np.full(free.shape, np.inf)
+    queue = deque()
+    for s in zip(*np.nonzero(seeds)):
+        dist[s] = 0
+        queue.append(s)
+    while queue:
+        x, y = queue.popleft()
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (x + dx, y + dy)
+            if 0 <= n[0] < free.shape[0] and 0 <= n[1] < free.shape[1] and free[n] and dist[n] == np.inf:
+                dist[n] = dist[x, y] + 1
+                queue.append(n)
+    return dist
+
+
+def test_wavefront_is_breadth_first_search():
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        free = rng.random((12, 9)) > 0.3
+        seeds = np.zeros_like(free)
+        seeds[3, 4] = True
+        free[3, 4] = True
+        assert np.array_equal(cg.wavefront(free, seeds), bfs(free, seeds))
+
+
+def test_cost_grid_equals_brute_force_on_a_small_grid():
+    rng = np.random.default_rng(3)
+    for j_t, j_s in ((1.0, 1.0), (0.5, 2.0)):
+        blocked = rng.random((4, 4, 3)) > 0.75
+        goal = np.zeros((4, 3), dtype=bool)
+        goal[0, 0] = True
+        blocked[-1, 0, 0] = False
+        j = cg.cost_grid(blocked, goal, j_t, j_s)
+        j_final = cg.wavefront(~blocked[-1], goal) * (j_s + j_t)
+        assert np.array_equal(j[-1], np.where(blocked[-1], np.inf, j_final))
+        assert np.allclose(j, brute_force(blocked, j_final, j_t, j_s))
+
+
+def test_extracted_path_attains_the_cost():
+    blocked = np.zeros((6, 8, 8), dtype=bool)
+    blocked[:, 3, 1:8] = True  # a wall with a gap at y = 0
+    goal = np.zeros((8, 8), dtype=bool)
+    goal[6, 6] = True
+    j = cg.cost_grid(blocked, goal)
+    path = extract(j, np.array([1, 6]), 1.0, 1.0)
+    cost = sum(1.0 + (not np.array_equal(a, b)) for a, b in zip(path[:-1], path[1:])) + j[-1][tuple(path[-1])]
+    assert np.isclose(cost, j[0, 1, 6])
+    assert all(not blocked[n, x, y] for n, (x, y) in enumerate(path))
+    assert all(abs(a - b).sum() <= 1 for a, b in zip(path[:-1], path[1:]))
+    assert path[1].tolist() != [1, 6]  # progress now, not later
+
+
+def test_occupancy_inflates_every_circle():
+    grid = cg.Grid(6.0, 5.0, 0.25)
+    centers = np.array([[[2.0, 2.2], [4.1, 3.3]], [[2.5, 2.2], [4.1, 3.0]]])
+    radii = np.array([0.5, 0.8])
+    blocked = cg.occupancy(grid, centers, radii, 0.3)
+    xs, ys = grid.centers()
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    for n in range(2):
+        expect = (x < 0.3) | (x > 5.7) | (y < 0.3) | (y > 4.7)
+        for c, r in zip(centers[n], radii):
+            expect |= np.hypot(x - c[0], y - c[1]) < r + 0.3
+        assert np.array_equal(blocked[n], expect)

@@ -1,0 +1,46 @@
+import itertools
+import math
+
+import numpy as np
+
+from agent import encircle as en
+from agent.dynamics import ALPHA, max_acceleration, step
+from agent.lqr import EncirclementWeights
+
+
+def test_assignment_is_the_minimal_one():
+    rng = np.random.default_rng(1)
+    target = np.array([7.0, 7.0])
+    for _ in range(20):
+        pos = target + rng.normal(size=(5, 2)) * 4
+        slots = en.assign_slots(pos, target)
+        phi = np.arctan2(pos[:, 1] - 7, pos[:, 0] - 7)
+        angles = en.slot_angles(5)
+        cost = lambda perm: sum(abs(en.wrap(phi[i] - angles[perm[i]])) for i in range(5))
+        best = min(cost(p) for p in itertools.permutations(range(5)))
+        assert sorted(slots) == list(range(5))
+        assert math.isclose(cost(slots), best, abs_tol=1e-12)
+
+
+def test_polar_errors_follow_eq_12():
+    # an agent 2 m east of the target, moving north at 1 m/s, desired angle 0 and radius 1
+    x = np.array([[2.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+    e, phi = en.polar_errors(x, np.zeros(2), np.zeros(2), np.zeros(2), np.array([0.0]), 1.0)
+    assert np.allclose(e[0, :4], [1.0, 0.0, 0.0, 1.0])
+    assert np.isclose(phi[0], 0.0)
+    # the radial acceleration of uniform motion past the target: v^2 / r
+    assert np.isclose(e[0, 4], 0.5)
+
+
+def test_encirclement_converges_and_follows_a_moving_target():
+    law = en.EncirclementLaw.build(3, EncirclementWeights(), 0.1, ALPHA, 1.5, max_acceleration())
+    x = np.zeros((3, 6))
+    x[:, 0:2] = [[2.0, 2.0], [9.0, 3.0], [4.0, 9.0]]
+    tv = np.array([0.3, 0.1])
+    phi_d = en.slot_angles(3)[en.assign_slots(x[:, 0:2], np.array([5.0, 5.0]))]
+    for k in range(400):
+        tp = np.array([5.0, 5.0]) + tv * k * 0.1
+        x = step(x, en.encirclement_inputs(x, tp, tv, np.zeros(2), phi_d, 1.0, law))
+        assert np.all(np.hypot(x[:, 2], x[:, 3]) <= 1.5 + 0.1)
+    assert en.in_ring(x[:, 0:2], tp, phi_d, 1.0, 0.05, math.radians(5)).all()
+    assert np.allclose(x[:, 2:4], tv, atol=0.02)

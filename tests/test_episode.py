@@ -1,0 +1,93 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from agent.params import Params
+from tools.cli import main
+from tools.episode import run_mpc
+from world import scenario as sc
+
+EXAMPLES = "examples/scenarios"
+
+
+def run(path_or_kind, m=None, seed=None, **params):
+    s = sc.load(path_or_kind) if m is None else sc.generate(path_or_kind, m, 5, seed)
+    return run_mpc(s, Params().with_overrides(params)).summary
+
+
+@pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("static", 10, 2), ("moving", 10, 1)])
+def test_collision_free_capture_on_fixed_seeds(kind, m, seed):
+    s = run(kind, m, seed)
+    assert s["captured"], s
+    assert s["collisions"] == 0 and s["min_obstacle_clearance"] > 0 and s["min_agent_clearance"] > 0
+
+
+def test_simultaneity_cost_brings_the_agents_in_together():
+    # the paper's Figs. 1-2: target (3, 2), r_d = 1 m, one agent far behind
+    with_ks = run(f"{EXAMPLES}/fig1.toml")
+    without = run(f"{EXAMPLES}/fig1.toml", k_s=0)
+    spread = lambda s: max(s["agent_capture_times"].values()) - min(s["agent_capture_times"].values())
+    assert with_ks["captured"] and without["captured"]
+    assert spread(with_ks) <= 0.5
+    assert spread(without) >= 3.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circling_target", "moving_target"])
+def test_a_moving_target_is_encircled_and_followed(name):
+    s = run_mpc(sc.load(f"{EXAMPLES}/{name}.toml"), hold=10.0).summary
+    assert s["captured"] and s["collisions"] == 0
+    assert s["held_in_ring"] >= 0.9
+
+
+def test_episodes_are_deterministic():
+    a = run("static", 20, 4)
+    b = run("static", 20, 4)
+    a.pop("wall_time"), b.pop("wall_time")
+    assert a == b
+
+
+def test_a_written_scenario_reruns_the_same_episode(tmp_path, capsys):
+    out = tmp_path / "s.toml"
+    assert main(["scenario", "--scenario", "moving", "--obstacles", "15", "--seed", "5", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["sim", "--inprocess", "--scenario", "moving", "--obstacles", "15", "--seed", "5", "--json"]) == 0
+    from_seed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert main(["sim", "--inprocess", "--scenario-file", str(out), "--json"]) == 0
+    from_file = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("captured", "capture_time", "path_length", "min_agent_separation", "min_obstacle_clearance", "collisions"):
+        assert from_seed[key] == from_file[key]
+
+
+def test_json_line_has_the_promised_fields(capsys):
+    assert main(["sim", "--inprocess", "--obstacles", "10", "--seed", "0", "--json"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    d = json.loads(line)
+    for key in ("captured", "capture_time", "agent_capture_times", "path_length", "min_agent_separation",
+                "min_obstacle_clearance", "collisions", "agents", "obstacles", "method", "seed", "sim_time"):
+        assert key in d
+    assert d["agents"] == 5 and d["obstacles"] == 10 and d["method"] == "mpc" and d["seed"] == 0
+
+
+def test_plot_is_written(tmp_path):
+    out = tmp_path / "hunt.png"
+    assert main(["sim", "--inprocess", "--scenario-file", f"{EXAMPLES}/fig1.toml", "--plot", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+
+
+def test_malformed_scenario_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[arena]\nsize = [15, 15]\n[target]\nposition = [5, 5]\n[[agents]]\nposition = [1, 1]\n[[obstacles]]\nposition = [3, 3]\nradius = -1\n')
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "sim", "--inprocess", "--scenario-file", str(bad)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and "obstacles[0].radius" in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_unknown_param_is_a_clear_error(capsys):
+    assert main(["sim", "--inprocess", "--param", "k_z=3"]) == 2
+    assert "unknown parameter 'k_z'" in capsys.readouterr().err

@@ -1,0 +1,55 @@
+import numpy as np
+
+from agent import costgrid as cg
+from agent import planner
+from coordinator.table import ReservationTable
+
+
+def test_table_refuses_double_booking_and_swaps():
+    t = ReservationTable()
+    a = np.array([[0, 0], [1, 0], [2, 0]])
+    assert t.claim(5, 0, (1, 0), a)
+    assert not t.claim(5, 1, (1, 1), np.array([[3, 0], [2, 1], [2, 0]]))  # same slot at layer 2
+    assert not t.claim(5, 1, (1, 1), np.array([[5, 5], [1, 0], [4, 4]]))  # same slot at layer 1
+    assert not t.claim(5, 1, (1, 1), np.array([[1, 0], [0, 0], [0, 1]]))  # swap between layers 0 and 1
+    assert t.claim(5, 1, (1, 1), np.array([[1, 1], [2, 1], [3, 1]]))
+    assert [c.agent_id for c in t.claims(5)] == [0, 1]
+    assert [c.agent_id for c in t.claims(5, before=(1, 1))] == [0]
+    assert t.claims(4) == []
+    assert t.claim(6, 1, (1, 1), np.array([[1, 0], [0, 0], [0, 1]]))  # a new round starts empty
+    assert not t.claim(5, 0, (1, 0), a)  # an old round is closed
+
+
+def test_agents_planning_in_priority_order_never_conflict():
+    rng = np.random.default_rng(7)
+    grid = cg.Grid(10.0, 10.0, 0.25)
+    for trial in range(5):
+        layers = 16
+        centers = np.repeat(rng.uniform(2, 8, size=(1, 6, 2)), layers, axis=0)
+        blocked = cg.occupancy(grid, centers, rng.uniform(0.3, 0.8, 6), 0.35)
+        table = ReservationTable()
+        free = np.argwhere(~blocked[0])
+        starts = free[rng.choice(len(free), 6, replace=False)]
+        goal = (20, 20)
+        paths = []
+        for i, s in enumerate(starts):
+            claims = table.claims(trial, before=(1, i))
+            reserved = planner.footprint_mask(blocked.shape, claims, i, 1)
+            path = planner.plan(blocked, reserved, s, goal)
+            if path is None:
+                continue
+            assert table.claim(trial, i, (1, i), path)
+            assert all(not blocked[n, x, y] for n, (x, y) in enumerate(path) if n > 0)
+            paths.append(path)
+        for a in range(len(paths)):
+            for b in range(a + 1, len(paths)):
+                assert not planner.conflicts(paths[a], paths[b])
+                gap = np.abs(paths[a][1:] - paths[b][1:]).max(axis=1)
+                assert np.all(gap >= 2)  # footprint: never in neighbouring cells either
+
+
+def test_conflicts_detects_slots_and_swaps():
+    a = np.array([[0, 0], [1, 0]])
+    assert planner.conflicts(a, np.array([[5, 5], [1, 0]]))
+    assert planner.conflicts(a, np.array([[1, 0], [0, 0]]))
+    assert not planner.conflicts(a, np.array([[0, 1], [1, 1]]))
