@@ -1,0 +1,81 @@
+"""Time one control tick (all agents: prepare + act, in priority order) and the cost grid alone.
+
+    python benchmarks/bench_tick.py [--seeds 3] [--ticks 150]
+
+A tick is timed on real episodes (the first --ticks ticks of seeds 0..--seeds-1), so the mix of encircling
+and planning agents is the real one. "grid" is Algorithm 1 for one agent from scratch: occupancy of all
+layers, the wavefront and the backward pass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from agent import costgrid
+from agent.hunter import ForecastCache, Hunter
+from agent.params import Params
+from coordinator.table import ReservationTable
+from world.scenario import generate
+from world.sim import Simulator
+
+
+def tick_times(kind: str, m: int, seeds: int, ticks: int) -> list[float]:
+    out = []
+    for seed in range(seeds):
+        sim = Simulator(generate(kind, m, 5, seed))
+        params, cache, table = Params(), ForecastCache(), ReservationTable()
+        world = sim.state()
+        hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
+        for _ in range(ticks):
+            t0 = time.perf_counter()
+            intents = sorted(((h, h.prepare(world)) for h in hunters), key=lambda hi: hi[1].priority)
+            setpoints = {h.agent_id: h.act(world, i, table) for h, i in intents}
+            out.append(time.perf_counter() - t0)
+            world = sim.step(setpoints)
+    return out
+
+
+def grid_times(kind: str, m: int, repeats: int = 50) -> list[float]:
+    w = Simulator(generate(kind, m, 5, 0)).state()
+    p = Params()
+    grid = costgrid.Grid(w.arena[0], w.arena[1], p.cell)
+    t = p.dt_plan * np.arange(p.layers)
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        centers = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+        blocked = costgrid.occupancy(grid, centers, w.obstacle_radii, 0.2 + p.plan_margin)
+        goal = np.zeros(blocked.shape[1:], dtype=bool)
+        goal[tuple(grid.cell_of(w.target_position))] = True
+        costgrid.cost_grid(blocked, goal, p.j_t, p.j_s)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def ms(values: list[float], q: float) -> float:
+    return 1000 * float(np.quantile(values, q))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--ticks", type=int, default=150)
+    args = ap.parse_args()
+    print("| case | median (ms) | p90 (ms) | max (ms) |")
+    print("|---|---|---|---|")
+    for kind in ("static", "moving"):
+        for m in (10, 50):
+            t = tick_times(kind, m, args.seeds, args.ticks)
+            print(f"| tick, 5 agents, {kind} {m} | {ms(t, .5):.2f} | {ms(t, .9):.2f} | {1000 * max(t):.2f} |")
+    for kind in ("static", "moving"):
+        for m in (10, 50):
+            g = grid_times(kind, m)
+            print(f"| cost grid alone, {kind} {m} | {ms(g, .5):.2f} | {ms(g, .9):.2f} | {1000 * max(g):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
