@@ -173,8 +173,3 @@ def in_ring(positions: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: f
     r = np.hypot(d[:, 0], d[:, 1])
     phi = np.arctan2(d[:, 1], d[:, 0])
     return (np.abs(r - r_d) <= eps_r) & (np.abs(wrap(phi - phi_d)) <= eps_phi)
-
-
-def arrival_spread(times: np.ndarray) -> float:
-    t = np.asarray(times, dtype=float)
-    return float(np.nanmax(t) - np.nanmin(t)) if len(t) else math.nan

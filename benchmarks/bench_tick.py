@@ -10,7 +10,6 @@ layers, the wavefront and the backward pass.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np

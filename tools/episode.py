@@ -7,7 +7,6 @@ from __future__ import annotations
 import time as wallclock
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from agent.hunter import ForecastCache, Hunter
 from agent.params import Params
