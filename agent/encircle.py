@@ -152,9 +152,11 @@ def predict_encirclement(
     gains: "EncirclementLaw",
     steps: int,
     dt: float,
-) -> np.ndarray:
-    """Positions (steps + 1, N, 2) of all agents following the encirclement law, with the target at constant
-    velocity (Algorithm 3, step 1)."""
+    alpha: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Algorithm 3, step 1: all agents following the encirclement law for `steps` steps of `dt`, the target at
+    constant velocity from `target_p`. Returns positions (steps + 1, N, 2) and the final states (N, 6), from
+    which a longer prediction continues. `gains` must be built for this dt."""
     out = np.empty((steps + 1, len(states), 2))
     x = states.copy()
     out[0] = x[:, 0:2]
@@ -162,9 +164,9 @@ def predict_encirclement(
     for k in range(steps):
         tp = target_p + target_v * (k * dt)
         u = encirclement_inputs(x, tp, target_v, zero, phi_d, r_d, gains)
-        x = step(x, u, dt)
+        x = step(x, u, dt, alpha)
         out[k + 1] = x[:, 0:2]
-    return out
+    return out, x
 
 
 def in_ring(positions: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: float, eps_r: float, eps_phi: float) -> np.ndarray:

@@ -36,27 +36,43 @@ ENCIRCLE_CLASS, PLAN_CLASS = 0, 1
 
 @dataclass
 class Forecast:
-    """Algorithm 3, step 1, and Algorithm 1: what follows from one world state for all agents."""
+    """Algorithm 3, step 1, and Algorithm 1: what follows from one world state for all agents.
+
+    The encirclement prediction is made at the planner's layer spacing (the paper's 0.2 s), with the LQR gain
+    of that period, so layer n of the prediction is layer n of the grid. It is extended on demand: an agent
+    leaving the planner checks a longer horizon than one entering it (`Params.exit_window`).
+    """
 
     world: WorldState
     params: Params
     phi_d: np.ndarray  # (N,) desired angle of each agent row
-    law: EncirclementLaw
-    predicted: np.ndarray  # (steps + 1, N, 2) encirclement prediction at control steps
-    obstacles: np.ndarray  # (steps + 1, M, 2) constant-velocity prediction
+    law: EncirclementLaw  # at the control period
+    law_pred: EncirclementLaw  # at the prediction (layer) period
+    _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
+    _pred_state: np.ndarray | None = field(default=None, repr=False)
     _blocked: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
         n = len(world.agent_ids)
-        law = EncirclementLaw.build(n, params.weights, params.dt, params.alpha, params.v_max, params.a_max)
-        steps = params.predict_steps
-        predicted = predict_encirclement(
-            world.agent_states, world.target_position, world.target_velocity, phi_d, world.ring.radius, law, steps, params.dt
-        )
-        t = params.dt * np.arange(steps + 1)
-        obstacles = world.obstacle_positions[None] + t[:, None, None] * world.obstacle_velocities[None]
-        return Forecast(world, params, phi_d, law, predicted, obstacles)
+        p = params
+        law = EncirclementLaw.build(n, p.weights, p.dt, p.alpha, p.v_max, p.a_max)
+        law_pred = EncirclementLaw.build(n, p.weights, p.dt_plan, p.alpha, p.v_max, p.a_max)
+        return Forecast(world, params, phi_d, law, law_pred)
+
+    def predicted(self, layers: int) -> np.ndarray:
+        """Predicted positions (layers, N, 2) at t = 0, dt_plan, ..."""
+        have = 0 if self._predicted is None else len(self._predicted)
+        if have < layers:
+            w, p = self.world, self.params
+            start = w.agent_states if self._pred_state is None else self._pred_state
+            t0 = p.dt_plan * max(have - 1, 0)
+            more, self._pred_state = predict_encirclement(
+                start, w.target_position + t0 * w.target_velocity, w.target_velocity, self.phi_d, w.ring.radius,
+                self.law_pred, layers - max(have, 1), p.dt_plan, p.alpha,
+            )
+            self._predicted = more if self._predicted is None else np.concatenate([self._predicted, more[1:]])
+        return self._predicted[:layers]
 
     @property
     def grid(self) -> costgrid.Grid:
@@ -85,22 +101,25 @@ class Forecast:
 
     def layer_cells(self, row: int) -> np.ndarray:
         """Agent row's predicted encirclement path as grid cells at the planner layers."""
-        pts = self.predicted[:: self.params.layer_stride, row][: self.params.layers]
-        return self.grid.cell_of(pts)
+        return self.grid.cell_of(self.predicted(self.params.layers)[:, row])
 
-    def interacts(self, row: int) -> bool:
+    def interacts(self, row: int, window: float) -> bool:
         """Algorithm 3, step 5: would the encirclement law bring this agent within the beta range of an
-        obstacle, a wall or another agent (all following the same law) inside the window? Of two agents
+        obstacle, a wall or another agent (all following the same law) within `window` seconds? Of two agents
         predicted to meet, only the later in priority order (larger id) plans: it routes around the other's
         claimed path while the other keeps encircling."""
-        w = self.world
-        own = self.predicted[:, row]
-        gaps = surface_distances(own, self.obstacles, w.obstacle_radii, w.arena)
-        if np.any(gaps < w.agent_radii[row] + self.params.predict_gap):
+        w, p = self.world, self.params
+        layers = int(round(window / p.dt_plan)) + 1
+        pred = self.predicted(layers)
+        own = pred[:, row]
+        t = p.dt_plan * np.arange(layers)
+        obstacles = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+        gaps = surface_distances(own, obstacles, w.obstacle_radii, w.arena)
+        if np.any(gaps < w.agent_radii[row] + p.predict_gap):
             return True
         others = w.agent_ids < w.agent_ids[row]
-        d = np.linalg.norm(self.predicted[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
-        return bool(np.any(d < w.agent_radii[row] + self.params.predict_gap))
+        d = np.linalg.norm(pred[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
+        return bool(np.any(d < w.agent_radii[row] + p.predict_gap))
 
 
 class ForecastCache:
@@ -134,6 +153,7 @@ class Hunter:
         self._members: tuple[int, ...] | None = None
         self._phi_d: np.ndarray | None = None
         self.path: np.ndarray | None = None  # last planned path, positions (L, 2), for status and plots
+        self.planning = False  # planned last tick: leaving the planner needs a clear exit_window
 
     def assignment(self, world: WorldState) -> np.ndarray:
         """Desired angle of every agent row, by the Hungarian algorithm; redone only when the set of agents
@@ -163,7 +183,9 @@ class Hunter:
             u = limit_input(u_beta[None], state[None], p.v_max, p.a_max)[0]
             return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
         boost = u_beta if active else None
-        if fc.interacts(row):
+        window = p.exit_window if self.planning else p.window
+        self.planning = fc.interacts(row, window)
+        if self.planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost)
         u = encirclement_inputs(
             world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,

@@ -24,6 +24,7 @@ class Params:
     tracking: TrackingWeights = field(default_factory=TrackingWeights)
     beta: BetaParams = field(default_factory=BetaParams)
     window: float = 3.0  # s, t_w: prediction and planning window (paper: 3 s)
+    exit_window: float = 8.0  # s, horizon a planning agent's encirclement must be clear over to stop planning
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
     plan_margin: float = 0.2  # m, obstacle inflation beyond the agent radius in the grid
@@ -41,15 +42,6 @@ class Params:
     @property
     def layers(self) -> int:
         return int(round(self.window / self.dt_plan)) + 1
-
-    @property
-    def predict_steps(self) -> int:
-        return int(round(self.window / self.dt))
-
-    @property
-    def layer_stride(self) -> int:
-        """Control steps per planner layer."""
-        return int(round(self.dt_plan / self.dt))
 
     def with_overrides(self, values: dict[str, float]) -> "Params":
         """Set fields by name; nested ones too ("k_s", "c1", "k_p" reach the weight groups). Unknown names

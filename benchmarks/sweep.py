@@ -17,7 +17,7 @@ from world.scenario import generate
 def one(job):
     kind, m, seed, overrides = job
     s = run_mpc(generate(kind, m, 5, seed), Params().with_overrides(overrides)).summary
-    return seed, s["captured"], s["collisions"], s["capture_time"]
+    return seed, s["captured"], s["collisions"], s["capture_time"], s["collision_kinds"]
 
 
 def main() -> None:
@@ -28,7 +28,8 @@ def main() -> None:
     caps = [r for r in res if r[1]]
     print(kind, m, overrides, "success", len(caps) / n, "collisions", sum(r[2] for r in res),
           "fails", [r[0] for r in res if not r[1]], "col", [r[0] for r in res if r[2]],
-          "mean_t", round(sum(r[3] for r in caps) / max(1, len(caps)), 2))
+          "mean_t", round(sum(r[3] for r in caps) / max(1, len(caps)), 2),
+          "kinds", {k: sum(r[4][k] for r in res) for k in ("agent", "obstacle", "wall")})
 
 
 if __name__ == "__main__":

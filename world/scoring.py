@@ -89,6 +89,7 @@ class Scorer:
             "min_obstacle_clearance": num(self.min_obstacle_clearance),
             "min_wall_clearance": num(self.min_wall_clearance),
             "collisions": self.collisions,
+            "collision_kinds": {k: sum(1 for c in self.collision_log if c[1] == k) for k in ("agent", "obstacle", "wall")},
         }
 
 
