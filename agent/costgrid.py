@@ -8,8 +8,10 @@ velocity, or within agent radius + margin of a wall.
 
 J(t_f) is the wavefront from the goal (4-connected breadth-first distance through free cells, each step
 costing j_s + j_t), and each earlier layer is eq. 28: J(t_n, c) = min_a J(t_{n+1}, c + a) + j_a, with
-a in {stay, +-x, +-y}, j_stay = j_t and j_move = j_s + j_t; blocked cells are infinite. Everything is whole-
-array numpy: one layer of the DP is five shifted minima.
+a in {stay, +-x, +-y}, j_stay = j_t and j_move = j_s + j_t; blocked cells are infinite. Blocked means the
+agent's body would touch the obstacle (plus a hair); the safety margin beyond that is a band of finite cost
+instead, so an agent that has strayed into it can always plan its way out, and a gap narrower than two
+margins is dear but not closed. Everything is whole-array numpy: one layer of the DP is five shifted minima.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 INF = np.inf
+BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
 # actions as (dx, dy) in cells; index 0 is "stay" (eq. 26)
 ACTIONS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.int64)
 
@@ -115,24 +118,36 @@ def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     return dist
 
 
-def backward(j_final: np.ndarray, blocked: np.ndarray, j_t: float, j_s: float) -> np.ndarray:
-    """Eq. 28 from the last layer back to the first: J (L, nx, ny)."""
-    layers = blocked.shape[0]
-    j = np.empty(blocked.shape)
-    j[-1] = np.where(blocked[-1], INF, j_final)
+def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: float = 0.0, j_blocked: float = INF) -> np.ndarray:
+    """Per layer and cell: j_blocked where blocked, j_margin in the margin band around obstacles, 0 elsewhere.
+    A finite j_blocked (larger than any real path's cost) lets an agent that is already too close plan its
+    way out instead of finding no path at all."""
+    cost = np.where(blocked, j_blocked, 0.0)
+    if margin is not None:
+        cost[margin & ~blocked] = j_margin
+    return cost
+
+
+def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float) -> np.ndarray:
+    """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
+    J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny)."""
+    layers = cost.shape[0]
+    j = np.empty(cost.shape)
+    j[-1] = j_final + cost[-1]
     for n in range(layers - 2, -1, -1):
         nxt = j[n + 1]
-        layer = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t))
-        layer[blocked[n]] = INF
-        j[n] = layer
+        j[n] = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t)) + cost[n]
     return j
 
 
-def cost_grid(blocked: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0) -> np.ndarray:
-    """Algorithm 1: J (L, nx, ny) for per-layer `blocked` cells and a boolean `goal` mask (the target's cell(s)
-    at t_f, cost 0). If the goal is walled in at t_f (a moving obstacle on it), the wavefront ignores the
-    obstacles of that layer rather than leave the whole grid infinite."""
-    steps = wavefront(~blocked[-1], goal)
-    if not np.isfinite(steps[~blocked[-1]]).any():
+def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0) -> np.ndarray:
+    """Algorithm 1: J (L, nx, ny) for per-layer cell costs (or a boolean `blocked` array: inf where True) and a
+    boolean `goal` mask (the goal cell(s) at t_f, cost 0). If the goal is walled in at t_f (a moving obstacle
+    on it), the wavefront ignores the obstacles of that layer rather than leave the whole grid infinite."""
+    if cost.dtype == bool:
+        cost = cell_costs(cost)
+    free = cost[-1] < BLOCKED
+    steps = wavefront(free, goal)
+    if not np.isfinite(steps[free]).any():
         steps = wavefront(np.ones_like(goal), goal)
-    return backward(steps * (j_s + j_t), blocked, j_t, j_s)
+    return backward(steps * (j_s + j_t), cost, j_t, j_s)

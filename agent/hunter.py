@@ -50,7 +50,7 @@ class Forecast:
     law_pred: EncirclementLaw  # at the prediction (layer) period
     _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
     _pred_state: np.ndarray | None = field(default=None, repr=False)
-    _blocked: np.ndarray | None = field(default=None, repr=False)
+    _cost: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
@@ -78,15 +78,18 @@ class Forecast:
     def grid(self) -> costgrid.Grid:
         return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
 
-    def blocked(self) -> np.ndarray:
-        """Blocked cells per planner layer (L, nx, ny) - computed on first use, once per world state."""
-        if self._blocked is None:
+    def cell_costs(self) -> np.ndarray:
+        """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
+        within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state."""
+        if self._cost is None:
             p, w = self.params, self.world
             radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
             t = p.dt_plan * np.arange(p.layers)
             centers = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
-            self._blocked = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
-        return self._blocked
+            hard = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.hard_margin)
+            soft = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
+            self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
+        return self._cost
 
     def goal_cell(self, row: int) -> tuple[int, int]:
         """Where the planner leads an agent at t_f: the target's cell (the paper) or the agent's own slot on
@@ -201,17 +204,21 @@ class Hunter:
             _claim_prefix(table, world.tick, self.agent_id, intent.priority, fc.layer_cells(intent.row))
         elif mode == "plan":
             u = self._plan_and_track(world, intent, table)
-            if u is None:  # walled in: fall back to the encirclement law; beta still guards
-                mode = "encircle"
-                u = encirclement_inputs(
-                    world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
-                    fc.phi_d, world.ring.radius, fc.law,
-                )[intent.row]
+            if u is None:  # walled in for now: brake and hold position; beta still guards
+                mode = "hover"
+                u = self.hold(world.agent_states[intent.row])
         if intent.u_beta is not None:
             state = world.agent_states[intent.row]
             u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
             mode = "beta"
         return self.setpoint(world.tick, u, mode)
+
+    def hold(self, state: np.ndarray) -> np.ndarray:
+        """Brake to a stop where the agent is: the tracking law with a still reference at its position."""
+        p = self.params
+        ref = np.concatenate([state[0:2], np.zeros(4)])
+        u = tracking_input(state, ref, np.zeros(2), tracking_gain(p.tracking, p.dt, p.alpha), p.alpha)
+        return limit_input(u[None], state[None], p.v_max, p.a_max)[0]
 
     def step(self, world: WorldState, table: SlotTable) -> Setpoint:
         return self.act(world, self.prepare(world), table)
@@ -222,14 +229,14 @@ class Hunter:
 
     def _plan_and_track(self, world: WorldState, intent: Intent, table: SlotTable) -> np.ndarray | None:
         fc, p, row = intent.forecast, self.params, intent.row
-        blocked, goal = fc.blocked(), fc.goal_cell(row)
+        cost, goal = fc.cell_costs(), fc.goal_cell(row)
         grid = fc.grid
         state = world.agent_states[row]
         start = grid.cell_of(state[0:2])
         for _ in range(2):  # a refused claim (a race with another process) gets one fresh try
             claims = table.claims(world.tick, before=intent.priority)
-            reserved = planner.footprint_mask(blocked.shape, claims, self.agent_id, p.footprint)
-            cells = planner.plan(blocked, reserved, start, goal, p.j_t, p.j_s)
+            reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
+            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s)
             if cells is None:
                 return None
             if table.claim(world.tick, self.agent_id, intent.priority, cells):

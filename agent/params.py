@@ -27,7 +27,9 @@ class Params:
     exit_window: float = 8.0  # s, horizon a planning agent's encirclement must be clear over to stop planning
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
-    plan_margin: float = 0.2  # m, obstacle inflation beyond the agent radius in the grid
+    hard_margin: float = 0.05  # m, beyond the agent radius: cells closer to an obstacle are blocked in the grid
+    plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
+    j_margin: float = 2.0  # cost per layer spent in the margin band
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)

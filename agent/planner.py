@@ -15,7 +15,10 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from agent.costgrid import ACTIONS, INF, cost_grid
+from agent.costgrid import ACTIONS, BLOCKED, INF, backward, cell_costs, wavefront
+
+
+DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
 
 
 @dataclass(frozen=True)
@@ -59,23 +62,34 @@ def footprint_mask(shape: tuple[int, int, int], claims: Sequence[Claim], exclude
 
 
 def plan(
-    blocked: np.ndarray,
+    cost: np.ndarray,
     reserved: np.ndarray,
     start: np.ndarray,
     goal: tuple[int, int],
     j_t: float = 1.0,
     j_s: float = 1.0,
 ) -> np.ndarray | None:
-    """Cells (L, 2) from `start` at layer 0 towards `goal`, avoiding `blocked` obstacles and cells `reserved`
-    by higher-priority agents; None if not even the first step is possible.
+    """Cells (L, 2) from `start` at layer 0 towards `goal`, through per-layer cell costs `cost` (inf where
+    blocked) avoiding cells `reserved` by higher-priority agents; None if not even the first step is possible.
 
     The wavefront of J(t_f) treats the cells reserved at t_f as obstacles too, so an agent is led around one
-    that sits on the ring rather than told to wait for it beyond the window. The start cell is never refused
-    (the agent is there).
+    that sits on the ring rather than told to wait for it beyond the window; where those cells cut it off
+    from the goal altogether, the wavefront through them, plus DETOUR_PENALTY, takes over. The start cell is
+    never refused (the agent is there).
     """
-    occupied = blocked | reserved
-    occupied[0] = False
-    j = cost_grid(occupied, _mask(blocked.shape[1:], goal), j_t, j_s)
+    if cost.dtype == bool:
+        cost = cell_costs(cost)
+    occupied = np.where(reserved, INF, cost)
+    occupied[0] = 0.0
+    goal_mask = _mask(cost.shape[1:], goal)
+    free = cost[-1] < BLOCKED
+    around = wavefront(free & ~reserved[-1], goal_mask)
+    through = wavefront(free, goal_mask)
+    if not np.isfinite(through[free]).any():
+        through = wavefront(np.ones_like(goal_mask), goal_mask)
+    # cells cut off from the goal by agents sitting at t_f still get a finite (dear) cost-to-go
+    steps = np.minimum(around, through + DETOUR_PENALTY)
+    j = backward(steps * (j_s + j_t), occupied, j_t, j_s)
     return extract(j, start, j_t, j_s)
 
 

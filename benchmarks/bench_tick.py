@@ -3,8 +3,8 @@
     python benchmarks/bench_tick.py [--seeds 3] [--ticks 150]
 
 A tick is timed on real episodes (the first --ticks ticks of seeds 0..--seeds-1), so the mix of encircling
-and planning agents is the real one. "grid" is Algorithm 1 for one agent from scratch: occupancy of all
-layers, the wavefront and the backward pass.
+and planning agents is the real one. "grid" is Algorithm 1 plus one agent's plan from scratch: the
+occupancy of all layers, the wavefront, the backward pass and the path.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from agent import costgrid
-from agent.hunter import ForecastCache, Hunter
+from agent import planner
+from agent.hunter import Forecast, ForecastCache, Hunter
 from agent.params import Params
 from coordinator.table import ReservationTable
 from world.scenario import generate
@@ -39,18 +39,17 @@ def tick_times(kind: str, m: int, seeds: int, ticks: int) -> list[float]:
 
 
 def grid_times(kind: str, m: int, repeats: int = 50) -> list[float]:
+    """Algorithm 1 and one agent's planning from scratch: both occupancies, the wavefront, the backward pass."""
     w = Simulator(generate(kind, m, 5, 0)).state()
     p = Params()
-    grid = costgrid.Grid(w.arena[0], w.arena[1], p.cell)
-    t = p.dt_plan * np.arange(p.layers)
+    h = Hunter(0, p)
+    phi_d = h.assignment(w)
     out = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        centers = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
-        blocked = costgrid.occupancy(grid, centers, w.obstacle_radii, 0.2 + p.plan_margin)
-        goal = np.zeros(blocked.shape[1:], dtype=bool)
-        goal[tuple(grid.cell_of(w.target_position))] = True
-        costgrid.cost_grid(blocked, goal, p.j_t, p.j_s)
+        fc = Forecast.build(w, phi_d, p)
+        cost = fc.cell_costs()
+        planner.plan(cost, np.zeros(cost.shape, dtype=bool), fc.grid.cell_of(w.agent_states[0, 0:2]), fc.goal_cell(0))
         out.append(time.perf_counter() - t0)
     return out
 
