@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.dynamics import step
+
 
 @dataclass(frozen=True)
 class BetaParams:
@@ -120,3 +122,65 @@ def surface_distances(q: np.ndarray, centers: np.ndarray, radii: np.ndarray, are
     w, h = arena
     walls = np.stack([q[..., 0], w - q[..., 0], q[..., 1], h - q[..., 1]], axis=-1)
     return np.concatenate([d, walls], axis=-1)
+
+
+def stopping_distance(closing: np.ndarray, accel: np.ndarray, a_brake: float, alpha: float) -> np.ndarray:
+    """Distance covered towards something before the closing speed reaches zero, braking from now on with
+    u = -a_brake through the lag: a(t) = -a_b + (a0 + a_b) e^(-alpha t). For large t the velocity is that of
+    a constant deceleration from v_eff = v0 + (a0 + a_b) / alpha, which gives
+    d = v_eff^2 / (2 a_b) - (a0 + a_b) / alpha^2 (exact once the exponential has died out)."""
+    v_eff = closing + (accel + a_brake) / alpha
+    d = np.where(v_eff > 0, v_eff**2 / (2 * a_brake) - (accel + a_brake) / alpha**2, 0.0)
+    return np.maximum(d, 0.0)
+
+
+def brake_filter(
+    u: np.ndarray,
+    state: np.ndarray,
+    own_radius: float,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    arena: tuple[float, float],
+    a_max: float,
+    alpha: float,
+    dt: float,
+    d_safe: float = 0.05,
+) -> tuple[np.ndarray, bool]:
+    """The last word on one agent's input, in every mode: if, after flying u for one control period, the
+    agent could no longer stop short of an obstacle, agent or wall it is closing on (keeping d_safe of
+    surface gap, through the attitude lag), the input's component towards it becomes full braking.
+    Tangential motion is kept as far as the attitude limit allows. Returns (u, braked).
+
+    The beta term of eq. 30 is a potential: it pushes, but nothing in it knows how far the drone needs to
+    stop. This filter does, so no mode (encircling, planning, beta) flies into something it could have
+    stopped for. Others move at constant velocity in the check."""
+    out = np.asarray(u, dtype=float).copy()
+    nxt = step(state, out, dt, alpha)
+    q, v, acc = nxt[0:2], nxt[2:4], nxt[4:6]
+    centers = centers + dt * velocities
+    d = centers - q[None, :]
+    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+    normals = np.vstack([d / dist[:, None], [[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]])
+    w, h = arena
+    gaps = np.concatenate([dist - radii - own_radius, np.array([q[0], w - q[0], q[1], h - q[1]]) - own_radius])
+    vel = np.vstack([velocities, np.zeros((4, 2))])
+    closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
+    accel = normals @ acc
+    hit = ((closing > 0) | (accel > 0)) & (gaps - d_safe <= stopping_distance(closing, accel, a_max, alpha))
+    if not hit.any():
+        return out, False
+    braking = np.zeros(2)
+    for n in normals[hit][np.argsort(gaps[hit])]:
+        along = out @ n
+        if along > -a_max:
+            out = out + (-a_max - along) * n
+        braking += n
+    norm = np.hypot(*out)
+    if norm > a_max:  # keep the braking directions, shrink what is left
+        bdir = braking / max(np.hypot(*braking), 1e-9)
+        keep = min(max(-(out @ bdir), 0.0), a_max) * -bdir
+        rest = out - keep
+        room = np.sqrt(max(a_max**2 - keep @ keep, 0.0))
+        out = keep + rest * min(1.0, room / max(np.hypot(*rest), 1e-9))
+    return out, True

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent import costgrid, planner
-from agent.avoidance import beta_input, surface_distances
+from agent.avoidance import beta_input, brake_filter, surface_distances
 from agent.dynamics import acceleration_to_setpoint
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_input
@@ -146,6 +146,7 @@ class Intent:
     forecast: Forecast | None
     row: int
     u_beta: np.ndarray | None = None  # beta_mode "add": the active beta term, added to the mode's input
+    neighbours: tuple = ()  # (own radius, centres, radii, velocities) of obstacles and other agents
 
 
 class Hunter:
@@ -179,22 +180,23 @@ class Hunter:
         radii = np.concatenate([world.obstacle_radii, world.agent_radii[others]])
         vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
         p = self.params
+        near = (world.agent_radii[row], centers, radii, vels)
         u_beta, active = beta_input(
             state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta, p.a_max, p.alpha
         )
         if active and p.beta_mode == "replace":
             u = limit_input(u_beta[None], state[None], p.v_max, p.a_max)[0]
-            return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row)
+            return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, None, near)
         boost = u_beta if active else None
         window = p.exit_window if self.planning else p.window
         self.planning = fc.interacts(row, window)
         if self.planning:
-            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost)
+            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
         u = encirclement_inputs(
             world.agent_states, world.target_position, world.target_velocity, world.target_acceleration,
             fc.phi_d, world.ring.radius, fc.law,
         )[row]
-        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, boost)
+        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, boost, near)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Setpoint:
         mode, u = intent.mode, intent.u
@@ -211,6 +213,9 @@ class Hunter:
             state = world.agent_states[intent.row]
             u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
             mode = "beta"
+        if self.params.brake and intent.neighbours:
+            u, _ = brake_filter(u, world.agent_states[intent.row], *intent.neighbours, world.arena,
+                                self.params.a_max, self.params.alpha, self.params.dt)
         return self.setpoint(world.tick, u, mode)
 
     def hold(self, state: np.ndarray) -> np.ndarray:

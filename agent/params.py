@@ -35,6 +35,7 @@ class Params:
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
+    brake: bool = True  # the brake filter (agent/avoidance.py) has the last word on every input
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction (= beta range)
 
     @property
@@ -51,7 +52,7 @@ class Params:
         top, groups = {}, {"weights": {}, "tracking": {}, "beta": {}}
         for name, value in values.items():
             if name in {f.name for f in dataclasses.fields(self)} and name not in groups:
-                top[name] = value if isinstance(getattr(self, name), str) else type(getattr(self, name))(value)
+                top[name] = _convert(getattr(self, name), value)
                 continue
             for group in groups:
                 sub = getattr(self, group)
@@ -73,3 +74,15 @@ class Params:
         for group in ("weights", "tracking", "beta"):
             names += [f.name for f in dataclasses.fields(getattr(p, group))]
         return names
+
+
+def _convert(current, value):
+    if isinstance(current, bool):
+        if isinstance(value, str):
+            if value.lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                raise ValueError(f"expected a boolean, got {value!r}")
+            return value.lower() in ("true", "1", "yes", "on")
+        return bool(value)
+    if isinstance(current, str):
+        return str(value)
+    return type(current)(value)
