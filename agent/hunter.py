@@ -182,7 +182,8 @@ class Hunter:
         p = self.params
         near = (world.agent_radii[row], centers, radii, vels)
         u_beta, active = beta_input(
-            state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta, p.a_max, p.alpha
+            state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta,
+            p.a_max if p.beta_closing else 0.0, p.alpha,
         )
         if active and p.beta_mode == "replace":
             u = limit_input(u_beta[None], state[None], p.v_max, p.a_max)[0]

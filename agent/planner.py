@@ -90,7 +90,7 @@ def plan(
     # cells cut off from the goal by agents sitting at t_f still get a finite (dear) cost-to-go
     steps = np.minimum(around, through + DETOUR_PENALTY)
     j = backward(steps * (j_s + j_t), occupied, j_t, j_s)
-    return extract(j, start, j_t, j_s)
+    return extract(j, start, j_t, j_s, goal)
 
 
 def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:
@@ -99,11 +99,13 @@ def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:
     return m
 
 
-def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float) -> np.ndarray | None:
+def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float, goal: tuple[int, int] | None = None) -> np.ndarray | None:
     """Forward search of eq. 29: at each layer the action attaining the minimum of eq. 28. Waiting now and
     moving later often cost the same; such ties go to the action whose cell is nearer the goal by the
     wavefront (J at t_f), so the agent makes progress now instead of putting it off beyond the receding
-    window; remaining ties by action order (stay, +x, -x, +y, -y). A path stops at a dead end by staying."""
+    window; then to the cell nearer the goal in a straight line (of the many equal staircases, the one that
+    hugs the straight line, the same one every tick); then by action order (stay, +x, -x, +y, -y). A path
+    stops at a dead end by staying."""
     layers, nx, ny = j.shape
     path = np.empty((layers, 2), dtype=np.int64)
     path[0] = start
@@ -122,7 +124,11 @@ def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float) -> np.ndar
             path[n:] = path[n - 1]
             break
         tied = np.flatnonzero(vals <= best_val + 1e-9)
-        path[n] = cand[tied[np.argmin(togo[tied])]]
+        tied = tied[togo[tied] <= togo[tied].min() + 1e-9]
+        if goal is not None and len(tied) > 1:
+            line = np.hypot(cand[tied, 0] - goal[0], cand[tied, 1] - goal[1])
+            tied = tied[[int(np.argmin(line))]]
+        path[n] = cand[tied[0]]
     return path
 
 

@@ -14,11 +14,11 @@ from scipy.interpolate import CubicSpline
 
 
 def spline_reference(waypoints: np.ndarray, dt_layer: float, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Reference [x, y, vx, vy, ax, ay] and jerk (2,) at time t on the natural cubic spline through
+    """Reference [x, y, vx, vy, ax, ay] and jerk (2,) at time t on the (not-a-knot) cubic spline through
     `waypoints` (L, 2), the planned cell centres at layers 0..L-1 (layer 0: the agent's own cell)."""
     pts = np.asarray(waypoints, dtype=float)
     times = dt_layer * np.arange(len(pts))
-    spline = CubicSpline(times, pts, axis=0, bc_type="natural")
+    spline = CubicSpline(times, pts, axis=0, bc_type="not-a-knot")
     ref = np.concatenate([spline(t), spline(t, 1), spline(t, 2)])
     return ref, spline(t, 3)
 
