@@ -134,6 +134,18 @@ def stopping_distance(closing: np.ndarray, accel: np.ndarray, a_brake: float, al
     return np.maximum(d, 0.0)
 
 
+def required_braking(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, a_max: float, alpha: float) -> np.ndarray:
+    """Least constant braking b in [0, a_max] whose stopping distance fits in `gap`; a_max if none does."""
+    lo, hi = np.zeros_like(gap), np.full_like(gap, a_max)
+    fits = stopping_distance(closing, accel, a_max, alpha) <= gap
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        ok = stopping_distance(closing, accel, np.maximum(mid, 1e-6), alpha) <= gap
+        hi = np.where(ok, mid, hi)
+        lo = np.where(ok, lo, mid)
+    return np.where(fits, hi, a_max)
+
+
 def brake_filter(
     u: np.ndarray,
     state: np.ndarray,
@@ -146,15 +158,17 @@ def brake_filter(
     alpha: float,
     dt: float,
     d_safe: float = 0.05,
+    lookout: float = 1.5,
 ) -> tuple[np.ndarray, bool]:
-    """The last word on one agent's input, in every mode: if, after flying u for one control period, the
-    agent could no longer stop short of an obstacle, agent or wall it is closing on (keeping d_safe of
-    surface gap, through the attitude lag), the input's component towards it becomes full braking.
-    Tangential motion is kept as far as the attitude limit allows. Returns (u, braked).
+    """The last word on one agent's input, in every mode. For everything within `lookout` that the agent
+    would be closing on after flying u for one control period (obstacles, other agents, walls), the braking
+    b_k it then needs to stop d_safe short (through the attitude lag) becomes a constraint u . n_k <= -b_k
+    on the input, n_k the unit vector towards it; u is replaced by the nearest input meeting all of them
+    within the attitude limit (cyclic projections onto the half-planes and the disc). Returns (u, changed).
 
     The beta term of eq. 30 is a potential: it pushes, but nothing in it knows how far the drone needs to
     stop. This filter does, so no mode (encircling, planning, beta) flies into something it could have
-    stopped for. Others move at constant velocity in the check."""
+    stopped for; between two things at once it asks only for the braking each really needs."""
     out = np.asarray(u, dtype=float).copy()
     nxt = step(state, out, dt, alpha)
     q, v, acc = nxt[0:2], nxt[2:4], nxt[4:6]
@@ -167,20 +181,25 @@ def brake_filter(
     vel = np.vstack([velocities, np.zeros((4, 2))])
     closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
     accel = normals @ acc
-    hit = ((closing > 0) | (accel > 0)) & (gaps - d_safe <= stopping_distance(closing, accel, a_max, alpha))
+    room = gaps - d_safe
+    near = (gaps < lookout) & ((closing > 0) | (accel > 0))
+    if not near.any():
+        return out, False
+    hit = near & (room <= stopping_distance(closing, accel, a_max, alpha))
     if not hit.any():
         return out, False
-    braking = np.zeros(2)
-    for n in normals[hit][np.argsort(gaps[hit])]:
-        along = out @ n
-        if along > -a_max:
-            out = out + (-a_max - along) * n
-        braking += n
-    norm = np.hypot(*out)
-    if norm > a_max:  # keep the braking directions, shrink what is left
-        bdir = braking / max(np.hypot(*braking), 1e-9)
-        keep = min(max(-(out @ bdir), 0.0), a_max) * -bdir
-        rest = out - keep
-        room = np.sqrt(max(a_max**2 - keep @ keep, 0.0))
-        out = keep + rest * min(1.0, room / max(np.hypot(*rest), 1e-9))
+    n, need = normals[hit], required_braking(np.maximum(room[hit], 0.0), closing[hit], accel[hit], a_max, alpha)
+    for _ in range(30):
+        moved = False
+        for k in range(len(n)):
+            excess = out @ n[k] + need[k]
+            if excess > 1e-9:
+                out = out - excess * n[k]
+                moved = True
+        norm = np.hypot(*out)
+        if norm > a_max:
+            out = out * (a_max / norm)
+            moved = True
+        if not moved:
+            break
     return out, True

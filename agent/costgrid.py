@@ -23,8 +23,22 @@ import numpy as np
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
-# actions as (dx, dy) in cells; index 0 is "stay" (eq. 26)
+# actions as (dx, dy) in cells; index 0 is "stay" (eq. 26); connectivity 8 adds the diagonals
 ACTIONS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.int64)
+DIAGONALS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
+SQRT2 = float(np.sqrt(2.0))
+
+
+def actions(connectivity: int = 4) -> np.ndarray:
+    return ACTIONS if connectivity == 4 else np.vstack([ACTIONS, DIAGONALS])
+
+
+def action_costs(connectivity: int, j_t: float, j_s: float) -> np.ndarray:
+    """eq. 27, with a diagonal step costing sqrt(2) j_s + j_t."""
+    c = [j_t] + [j_s + j_t] * 4
+    if connectivity == 8:
+        c += [SQRT2 * j_s + j_t] * 4
+    return np.array(c)
 
 
 @dataclass(frozen=True)
@@ -97,6 +111,29 @@ def shifted_min(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def shifted_min_diagonal(a: np.ndarray) -> np.ndarray:
+    """min over the four diagonal neighbours of each cell (inf beyond the border)."""
+    out = np.full_like(a, INF)
+    np.minimum(out[..., 1:, 1:], a[..., :-1, :-1], out=out[..., 1:, 1:])
+    np.minimum(out[..., :-1, :-1], a[..., 1:, 1:], out=out[..., :-1, :-1])
+    np.minimum(out[..., 1:, :-1], a[..., :-1, 1:], out=out[..., 1:, :-1])
+    np.minimum(out[..., :-1, 1:], a[..., 1:, :-1], out=out[..., :-1, 1:])
+    return out
+
+
+def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
+    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: repeated whole-grid
+    relaxation until nothing changes (a Bellman-Ford sweep; the grids here settle in ~path-length sweeps)."""
+    dist = np.where(seeds, 0.0, INF)
+    passable = free | seeds
+    while True:
+        new = np.minimum(dist, np.minimum(shifted_min(dist) + w_axis, shifted_min_diagonal(dist) + w_diag))
+        new[~passable] = INF
+        if np.array_equal(new, dist):
+            return dist
+        dist = new
+
+
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """4-connected breadth-first distance (in steps) from `seeds` through `free` cells; inf if unreachable.
     Seeds count as free. One numpy dilation per wavefront level."""
@@ -128,7 +165,7 @@ def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: 
     return cost
 
 
-def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float) -> np.ndarray:
+def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4) -> np.ndarray:
     """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
     J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny)."""
     layers = cost.shape[0]
@@ -136,18 +173,28 @@ def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float) -> n
     j[-1] = j_final + cost[-1]
     for n in range(layers - 2, -1, -1):
         nxt = j[n + 1]
-        j[n] = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t)) + cost[n]
+        layer = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t))
+        if connectivity == 8:
+            np.minimum(layer, shifted_min_diagonal(nxt) + (SQRT2 * j_s + j_t), out=layer)
+        j[n] = layer + cost[n]
     return j
 
 
-def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0) -> np.ndarray:
+def final_layer(free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4) -> np.ndarray:
+    """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs."""
+    if connectivity == 4:
+        return wavefront(free, goal) * (j_s + j_t)
+    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
+
+
+def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0, connectivity: int = 4) -> np.ndarray:
     """Algorithm 1: J (L, nx, ny) for per-layer cell costs (or a boolean `blocked` array: inf where True) and a
     boolean `goal` mask (the goal cell(s) at t_f, cost 0). If the goal is walled in at t_f (a moving obstacle
     on it), the wavefront ignores the obstacles of that layer rather than leave the whole grid infinite."""
     if cost.dtype == bool:
         cost = cell_costs(cost)
     free = cost[-1] < BLOCKED
-    steps = wavefront(free, goal)
-    if not np.isfinite(steps[free]).any():
-        steps = wavefront(np.ones_like(goal), goal)
-    return backward(steps * (j_s + j_t), cost, j_t, j_s)
+    j_final = final_layer(free, goal, j_t, j_s, connectivity)
+    if not np.isfinite(j_final[free]).any():
+        j_final = final_layer(np.ones_like(goal), goal, j_t, j_s, connectivity)
+    return backward(j_final, cost, j_t, j_s, connectivity)

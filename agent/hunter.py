@@ -190,7 +190,9 @@ class Hunter:
             return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, None, near)
         boost = u_beta if active else None
         window = p.exit_window if self.planning else p.window
-        self.planning = fc.interacts(row, window)
+        slot = world.target_position + world.ring.radius * np.array([np.cos(fc.phi_d[row]), np.sin(fc.phi_d[row])])
+        near_slot = float(np.hypot(*(state[0:2] - slot))) < p.final_approach
+        self.planning = not near_slot and fc.interacts(row, window)
         if self.planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
         u = encirclement_inputs(
@@ -242,7 +244,7 @@ class Hunter:
         for _ in range(2):  # a refused claim (a race with another process) gets one fresh try
             claims = table.claims(world.tick, before=intent.priority)
             reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
-            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s)
+            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity)
             if cells is None:
                 return None
             if table.claim(world.tick, self.agent_id, intent.priority, cells):

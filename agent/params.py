@@ -25,12 +25,14 @@ class Params:
     beta: BetaParams = field(default_factory=BetaParams)
     window: float = 3.0  # s, t_w: prediction and planning window (paper: 3 s)
     exit_window: float = 8.0  # s, horizon a planning agent's encirclement must be clear over to stop planning
+    final_approach: float = 0.75  # m: this close to its slot an agent encircles (a grid cell cannot hit a 0.1 m ring)
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
     hard_margin: float = 0.05  # m, beyond the agent radius: cells closer to an obstacle are blocked in the grid
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
+    connectivity: int = 4  # planner moves: 4 (the paper's eq. 26) or 8 (diagonal steps too)
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)

@@ -15,7 +15,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from agent.costgrid import ACTIONS, BLOCKED, INF, backward, cell_costs, wavefront
+from agent.costgrid import BLOCKED, INF, action_costs, actions, backward, cell_costs, final_layer
 
 
 DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
@@ -68,14 +68,16 @@ def plan(
     goal: tuple[int, int],
     j_t: float = 1.0,
     j_s: float = 1.0,
+    connectivity: int = 4,
 ) -> np.ndarray | None:
-    """Cells (L, 2) from `start` at layer 0 towards `goal`, through per-layer cell costs `cost` (inf where
-    blocked) avoiding cells `reserved` by higher-priority agents; None if not even the first step is possible.
+    """Cells (L, 2) from `start` at layer 0 towards `goal`, through per-layer cell costs `cost` (BLOCKED where
+    an obstacle is touched, or a boolean array) avoiding cells `reserved` by higher-priority agents; None if
+    not even the first step is possible.
 
     The wavefront of J(t_f) treats the cells reserved at t_f as obstacles too, so an agent is led around one
     that sits on the ring rather than told to wait for it beyond the window; where those cells cut it off
-    from the goal altogether, the wavefront through them, plus DETOUR_PENALTY, takes over. The start cell is
-    never refused (the agent is there).
+    from the goal altogether, the wavefront through them, plus DETOUR_PENALTY steps, takes over. The start
+    cell is never refused (the agent is there).
     """
     if cost.dtype == bool:
         cost = cell_costs(cost)
@@ -83,14 +85,14 @@ def plan(
     occupied[0] = 0.0
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
-    around = wavefront(free & ~reserved[-1], goal_mask)
-    through = wavefront(free, goal_mask)
+    around = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
+    through = final_layer(free, goal_mask, j_t, j_s, connectivity)
     if not np.isfinite(through[free]).any():
-        through = wavefront(np.ones_like(goal_mask), goal_mask)
+        through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
     # cells cut off from the goal by agents sitting at t_f still get a finite (dear) cost-to-go
-    steps = np.minimum(around, through + DETOUR_PENALTY)
-    j = backward(steps * (j_s + j_t), occupied, j_t, j_s)
-    return extract(j, start, j_t, j_s, goal)
+    j_final = np.minimum(around, through + DETOUR_PENALTY * (j_s + j_t))
+    j = backward(j_final, occupied, j_t, j_s, connectivity)
+    return extract(j, start, j_t, j_s, goal, connectivity)
 
 
 def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:
@@ -99,7 +101,9 @@ def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:
     return m
 
 
-def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float, goal: tuple[int, int] | None = None) -> np.ndarray | None:
+def extract(
+    j: np.ndarray, start: np.ndarray, j_t: float, j_s: float, goal: tuple[int, int] | None = None, connectivity: int = 4
+) -> np.ndarray | None:
     """Forward search of eq. 29: at each layer the action attaining the minimum of eq. 28. Waiting now and
     moving later often cost the same; such ties go to the action whose cell is nearer the goal by the
     wavefront (J at t_f), so the agent makes progress now instead of putting it off beyond the receding
@@ -109,12 +113,13 @@ def extract(j: np.ndarray, start: np.ndarray, j_t: float, j_s: float, goal: tupl
     layers, nx, ny = j.shape
     path = np.empty((layers, 2), dtype=np.int64)
     path[0] = start
-    cost = np.array([j_t] + [j_s + j_t] * 4)
+    moves = actions(connectivity)
+    cost = action_costs(connectivity, j_t, j_s)
     for n in range(1, layers):
-        cand = path[n - 1] + ACTIONS
+        cand = path[n - 1] + moves
         ok = (cand[:, 0] >= 0) & (cand[:, 0] < nx) & (cand[:, 1] >= 0) & (cand[:, 1] < ny)
-        vals = np.full(len(ACTIONS), INF)
-        togo = np.full(len(ACTIONS), INF)
+        vals = np.full(len(moves), INF)
+        togo = np.full(len(moves), INF)
         vals[ok] = j[n, cand[ok, 0], cand[ok, 1]] + cost[ok]
         togo[ok] = j[-1, cand[ok, 0], cand[ok, 1]]
         best_val = vals.min()
