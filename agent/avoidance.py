@@ -134,6 +134,46 @@ def stopping_distance(closing: np.ndarray, accel: np.ndarray, a_brake: float, al
     return np.maximum(d, 0.0)
 
 
+def nearest_admissible(u: np.ndarray, normals: np.ndarray, need: np.ndarray, a_max: float) -> np.ndarray:
+    """argmin |v - u| over inputs v with v . n_k <= -need_k for every k and |v| <= a_max: a 2-D quadratic
+    programme solved exactly by checking every candidate vertex (u itself, its projections on each line and
+    on the disc, the lines' pairwise crossings, the lines' crossings with the circle). When no input meets all
+    constraints, the braking asked for is scaled down uniformly to the largest share that can be met."""
+
+    def solve(need_scaled: np.ndarray) -> np.ndarray | None:
+        cands = [u, u * min(1.0, a_max / max(np.hypot(*u), 1e-12))]
+        for k, nk in enumerate(normals):
+            cands.append(u - (u @ nk + need_scaled[k]) * nk)
+            c = -need_scaled[k]  # the line nk . v = c, foot at c nk, direction t
+            t = np.array([-nk[1], nk[0]])
+            half = a_max**2 - c * c
+            if half >= 0:
+                cands += [c * nk + np.sqrt(half) * t, c * nk - np.sqrt(half) * t]
+            for l in range(k + 1, len(normals)):
+                m = np.array([nk, normals[l]])
+                if abs(np.linalg.det(m)) > 1e-9:
+                    cands.append(np.linalg.solve(m, -need_scaled[[k, l]]))
+        cands = np.array(cands)
+        ok = np.all(cands @ normals.T <= -need_scaled[None, :] + 1e-9, axis=1) & (np.hypot(cands[:, 0], cands[:, 1]) <= a_max + 1e-9)
+        if not ok.any():
+            return None
+        cands = cands[ok]
+        return cands[int(np.argmin(np.sum((cands - u) ** 2, axis=1)))]
+
+    best = solve(need)
+    if best is not None:
+        return best
+    lo, hi, best = 0.0, 1.0, solve(np.zeros_like(need))
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        v = solve(need * mid)
+        if v is None:
+            hi = mid
+        else:
+            lo, best = mid, v
+    return best if best is not None else u
+
+
 def required_braking(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, a_max: float, alpha: float) -> np.ndarray:
     """Least constant braking b in [0, a_max] whose stopping distance fits in `gap`; a_max if none does."""
     lo, hi = np.zeros_like(gap), np.full_like(gap, a_max)
@@ -159,6 +199,7 @@ def brake_filter(
     dt: float,
     d_safe: float = 0.05,
     lookout: float = 1.5,
+    shares: np.ndarray | None = None,
 ) -> tuple[np.ndarray, bool]:
     """The last word on one agent's input, in every mode. For everything within `lookout` that the agent
     would be closing on after flying u for one control period (obstacles, other agents, walls), the braking
@@ -168,38 +209,33 @@ def brake_filter(
 
     The beta term of eq. 30 is a potential: it pushes, but nothing in it knows how far the drone needs to
     stop. This filter does, so no mode (encircling, planning, beta) flies into something it could have
-    stopped for; between two things at once it asks only for the braking each really needs."""
-    out = np.asarray(u, dtype=float).copy()
-    nxt = step(state, out, dt, alpha)
-    q, v, acc = nxt[0:2], nxt[2:4], nxt[4:6]
+    stopped for; between two things at once it asks only for the braking each really needs. `shares` (one per
+    circle, default 1) is the part of the braking this agent takes on: 1/2 for another agent, which runs the
+    same filter and brakes too (the reciprocity of ORCA)."""
+    desired = np.asarray(u, dtype=float)
     centers = centers + dt * velocities
-    d = centers - q[None, :]
-    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
-    normals = np.vstack([d / dist[:, None], [[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]])
     w, h = arena
-    gaps = np.concatenate([dist - radii - own_radius, np.array([q[0], w - q[0], q[1], h - q[1]]) - own_radius])
     vel = np.vstack([velocities, np.zeros((4, 2))])
-    closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
-    accel = normals @ acc
-    room = gaps - d_safe
-    near = (gaps < lookout) & ((closing > 0) | (accel > 0))
-    if not near.any():
-        return out, False
-    hit = near & (room <= stopping_distance(closing, accel, a_max, alpha))
-    if not hit.any():
-        return out, False
-    n, need = normals[hit], required_braking(np.maximum(room[hit], 0.0), closing[hit], accel[hit], a_max, alpha)
-    for _ in range(30):
-        moved = False
-        for k in range(len(n)):
-            excess = out @ n[k] + need[k]
-            if excess > 1e-9:
-                out = out - excess * n[k]
-                moved = True
-        norm = np.hypot(*out)
-        if norm > a_max:
-            out = out * (a_max / norm)
-            moved = True
-        if not moved:
+    share = np.concatenate([np.ones(len(centers)) if shares is None else shares, np.ones(4)])
+    active = np.zeros(len(centers) + 4, dtype=bool)
+    out = desired.copy()
+    for _ in range(4):  # a braking input may bring something else into range: re-check with it
+        nxt = step(state, out, dt, alpha)
+        q, v, acc = nxt[0:2], nxt[2:4], nxt[4:6]
+        d = centers - q[None, :]
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        normals = np.vstack([d / dist[:, None], [[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]])
+        gaps = np.concatenate([dist - radii - own_radius, np.array([q[0], w - q[0], q[1], h - q[1]]) - own_radius])
+        closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
+        accel = normals @ acc
+        room = gaps - d_safe
+        near = (gaps < lookout) & ((closing > 0) | (accel > 0))
+        hit = near & (room <= stopping_distance(closing, accel, a_max, alpha))
+        if not (hit & ~active).any():
             break
+        active |= hit
+        b_rel = required_braking(np.maximum(room[active], 0.0), np.maximum(closing[active], 0.0), accel[active], a_max / share[active], alpha)
+        out = nearest_admissible(desired, normals[active], np.minimum(b_rel * share[active], a_max), a_max)
+    if not active.any():
+        return desired.copy(), False
     return out, True

@@ -180,7 +180,8 @@ class Hunter:
         radii = np.concatenate([world.obstacle_radii, world.agent_radii[others]])
         vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
         p = self.params
-        near = (world.agent_radii[row], centers, radii, vels)
+        shares = np.concatenate([np.ones(len(world.obstacle_radii)), np.full(int(others.sum()), p.brake_share)])
+        near = (world.agent_radii[row], centers, radii, vels, shares)
         u_beta, active = beta_input(
             state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta,
             p.a_max if p.beta_closing else 0.0, p.alpha,
@@ -217,8 +218,9 @@ class Hunter:
             u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
             mode = "beta"
         if self.params.brake and intent.neighbours:
-            u, _ = brake_filter(u, world.agent_states[intent.row], *intent.neighbours, world.arena,
-                                self.params.a_max, self.params.alpha, self.params.dt)
+            radius, centers, radii, vels, shares = intent.neighbours
+            u, _ = brake_filter(u, world.agent_states[intent.row], radius, centers, radii, vels, world.arena,
+                                self.params.a_max, self.params.alpha, self.params.dt, shares=shares)
         return self.setpoint(world.tick, u, mode)
 
     def hold(self, state: np.ndarray) -> np.ndarray:

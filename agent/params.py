@@ -38,7 +38,8 @@ class Params:
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     beta_closing: bool = True  # the beta range grows with the closing speed
-    brake: bool = True  # the brake filter (agent/avoidance.py) has the last word on every input
+    brake: bool = True
+    brake_share: float = 0.5  # part of the braking between two agents each takes on (both run the filter)  # the brake filter (agent/avoidance.py) has the last word on every input
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction (= beta range)
 
     @property
