@@ -15,9 +15,12 @@ import numpy as np
 from agent.dynamics import step
 
 
+BRAKE_DESIGN = 0.7  # the brake filter steps in while braking at 70 % of the limit still suffices: a reserve
+
+
 @dataclass(frozen=True)
 class BetaParams:
-    gap: float = 0.15  # m, surface-to-surface distance below which beta acts (d' = own radius + gap)
+    gap: float = 0.05  # m, surface-to-surface distance below which beta acts (d' = own radius + gap)
     c1: float = 40.0  # position gain; ~a_max at a few cm from contact
     c2: float = 4.0  # velocity (damping) gain
     eps: float = 0.1  # sigma-norm parameter
@@ -138,7 +141,11 @@ def nearest_admissible(u: np.ndarray, normals: np.ndarray, need: np.ndarray, a_m
     """argmin |v - u| over inputs v with v . n_k <= -need_k for every k and |v| <= a_max: a 2-D quadratic
     programme solved exactly by checking every candidate vertex (u itself, its projections on each line and
     on the disc, the lines' pairwise crossings, the lines' crossings with the circle). When no input meets all
-    constraints, the braking asked for is scaled down uniformly to the largest share that can be met."""
+    constraints (the agent is pinched), the first k that can be met are, for the largest k: the caller orders
+    the constraints by urgency. One constraint alone can always be met (need <= a_max)."""
+
+    def solve_subset(k: int) -> np.ndarray | None:
+        return nearest_admissible(u, normals[:k], need[:k], a_max)
 
     def solve(need_scaled: np.ndarray) -> np.ndarray | None:
         cands = [u, u * min(1.0, a_max / max(np.hypot(*u), 1e-12))]
@@ -163,15 +170,12 @@ def nearest_admissible(u: np.ndarray, normals: np.ndarray, need: np.ndarray, a_m
     best = solve(need)
     if best is not None:
         return best
-    lo, hi, best = 0.0, 1.0, solve(np.zeros_like(need))
-    for _ in range(12):
-        mid = 0.5 * (lo + hi)
-        v = solve(need * mid)
-        if v is None:
-            hi = mid
-        else:
-            lo, best = mid, v
-    return best if best is not None else u
+    # pinched: honour the constraints in order (the caller sorts them by urgency) as far as possible
+    for k in range(len(need) - 1, 0, -1):
+        best = solve_subset(k)
+        if best is not None:
+            return best
+    return u
 
 
 def required_braking(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, a_max: float, alpha: float) -> np.ndarray:
@@ -198,11 +202,10 @@ def brake_filter(
     alpha: float,
     dt: float,
     d_safe: float = 0.05,
-    lookout: float = 1.5,
     shares: np.ndarray | None = None,
+    soft: np.ndarray | None = None,
 ) -> tuple[np.ndarray, bool]:
-    """The last word on one agent's input, in every mode. For everything within `lookout` that the agent
-    would be closing on after flying u for one control period (obstacles, other agents, walls), the braking
+    """The last word on one agent's input, in every mode. For everything the agent would be closing on after flying u for one control period (obstacles, other agents, walls), the braking
     b_k it then needs to stop d_safe short (through the attitude lag) becomes a constraint u . n_k <= -b_k
     on the input, n_k the unit vector towards it; u is replaced by the nearest input meeting all of them
     within the attitude limit (cyclic projections onto the half-planes and the disc). Returns (u, changed).
@@ -211,12 +214,14 @@ def brake_filter(
     stop. This filter does, so no mode (encircling, planning, beta) flies into something it could have
     stopped for; between two things at once it asks only for the braking each really needs. `shares` (one per
     circle, default 1) is the part of the braking this agent takes on: 1/2 for another agent, which runs the
-    same filter and brakes too (the reciprocity of ORCA)."""
+    same filter and brakes too (the reciprocity of ORCA). `soft` marks circles that are other agents: when not
+    everything can be met, obstacles and walls are honoured first."""
     desired = np.asarray(u, dtype=float)
     centers = centers + dt * velocities
     w, h = arena
     vel = np.vstack([velocities, np.zeros((4, 2))])
     share = np.concatenate([np.ones(len(centers)) if shares is None else shares, np.ones(4)])
+    is_soft = np.concatenate([np.zeros(len(centers), dtype=bool) if soft is None else soft, np.zeros(4, dtype=bool)])
     active = np.zeros(len(centers) + 4, dtype=bool)
     out = desired.copy()
     for _ in range(4):  # a braking input may bring something else into range: re-check with it
@@ -229,13 +234,16 @@ def brake_filter(
         closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
         accel = normals @ acc
         room = gaps - d_safe
-        near = (gaps < lookout) & ((closing > 0) | (accel > 0))
-        hit = near & (room <= stopping_distance(closing, accel, a_max, alpha))
+        near = (closing > 0) | (accel > 0)
+        hit = near & (room <= stopping_distance(closing, accel, BRAKE_DESIGN * a_max, alpha))
         if not (hit & ~active).any():
             break
         active |= hit
-        b_rel = required_braking(np.maximum(room[active], 0.0), np.maximum(closing[active], 0.0), accel[active], a_max / share[active], alpha)
-        out = nearest_admissible(desired, normals[active], np.minimum(b_rel * share[active], a_max), a_max)
+        idx = np.flatnonzero(active)
+        b_rel = required_braking(np.maximum(room[idx], 0.0), np.maximum(closing[idx], 0.0), accel[idx], a_max / share[idx], alpha)
+        need = np.minimum(b_rel * share[idx], a_max)
+        order = np.lexsort((-(need / share[idx]), is_soft[idx]))  # obstacles and walls first, most urgent first
+        out = nearest_admissible(desired, normals[idx][order], need[order], a_max)
     if not active.any():
         return desired.copy(), False
     return out, True

@@ -181,7 +181,7 @@ class Hunter:
         vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
         p = self.params
         shares = np.concatenate([np.ones(len(world.obstacle_radii)), np.full(int(others.sum()), p.brake_share)])
-        near = (world.agent_radii[row], centers, radii, vels, shares)
+        near = (world.agent_radii[row], centers, radii, vels, shares, np.arange(len(radii)) >= len(world.obstacle_radii))
         u_beta, active = beta_input(
             state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta,
             p.a_max if p.beta_closing else 0.0, p.alpha,
@@ -218,9 +218,9 @@ class Hunter:
             u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
             mode = "beta"
         if self.params.brake and intent.neighbours:
-            radius, centers, radii, vels, shares = intent.neighbours
+            radius, centers, radii, vels, shares, soft = intent.neighbours
             u, _ = brake_filter(u, world.agent_states[intent.row], radius, centers, radii, vels, world.arena,
-                                self.params.a_max, self.params.alpha, self.params.dt, shares=shares)
+                                self.params.a_max, self.params.alpha, self.params.dt, self.params.brake_gap, shares=shares, soft=soft)
         return self.setpoint(world.tick, u, mode)
 
     def hold(self, state: np.ndarray) -> np.ndarray:

@@ -32,15 +32,16 @@ class Params:
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
-    connectivity: int = 4  # planner moves: 4 (the paper's eq. 26) or 8 (diagonal steps too)
+    connectivity: int = 8  # planner moves: 8 (diagonal steps too) or 4 (the paper's eq. 26)
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
-    beta_closing: bool = True  # the beta range grows with the closing speed
-    brake: bool = True
-    brake_share: float = 0.5  # part of the braking between two agents each takes on (both run the filter)  # the brake filter (agent/avoidance.py) has the last word on every input
-    predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction (= beta range)
+    beta_closing: bool = False  # the beta range also grows with the closing speed (the brake filter does that job)
+    brake: bool = True  # the brake filter (agent/avoidance.py) has the last word on every input
+    brake_gap: float = 0.05  # m, surface gap the brake filter keeps
+    brake_share: float = 1.0  # part of the braking between two agents each takes on (0.5: trust the other's filter)
+    predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
     @property
     def a_max(self) -> float:
