@@ -16,6 +16,7 @@ the cost grid) sits in a `Forecast`; agents sharing a process share it through a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -96,11 +97,14 @@ class Forecast:
         the ring (plan_goal = "slot"), both predicted at constant velocity."""
         p, w = self.params, self.world
         t_f = p.dt_plan * (p.layers - 1)
-        goal = w.target_position + t_f * w.target_velocity
-        if p.plan_goal == "slot":
-            goal = goal + w.ring.radius * np.array([np.cos(self.phi_d[row]), np.sin(self.phi_d[row])])
+        goal = self.slot(row, t_f) if p.plan_goal == "slot" else w.target_position + t_f * w.target_velocity
         ix, iy = self.grid.cell_of(goal)
         return int(ix), int(iy)
+
+    def slot(self, row: int, t: float = 0.0) -> np.ndarray:
+        """The agent's place on the ring at time t, the target predicted at constant velocity."""
+        w, phi = self.world, self.phi_d[row]
+        return w.target_position + t * w.target_velocity + w.ring.radius * np.array([np.cos(phi), np.sin(phi)])
 
     def layer_cells(self, row: int) -> np.ndarray:
         """Agent row's predicted encirclement path as grid cells at the planner layers."""
@@ -138,6 +142,17 @@ class ForecastCache:
         return self._value
 
 
+class Neighbours(NamedTuple):
+    """Obstacles and the other agents as circles, for the beta term and the brake filter."""
+
+    radius: float  # the agent's own
+    centers: np.ndarray
+    radii: np.ndarray
+    velocities: np.ndarray
+    shares: np.ndarray  # the part of the braking the agent takes on for each
+    agents: np.ndarray  # which circles are agents
+
+
 @dataclass
 class Intent:
     mode: str  # "encircle", "beta", "plan", "hover"
@@ -146,7 +161,7 @@ class Intent:
     forecast: Forecast | None
     row: int
     u_beta: np.ndarray | None = None  # beta_mode "add": the active beta term, added to the mode's input
-    neighbours: tuple = ()  # (own radius, centres, radii, velocities) of obstacles and other agents
+    neighbours: "Neighbours | None" = None
 
 
 class Hunter:
@@ -180,8 +195,8 @@ class Hunter:
         radii = np.concatenate([world.obstacle_radii, world.agent_radii[others]])
         vels = np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]])
         p = self.params
-        shares = np.concatenate([np.ones(len(world.obstacle_radii)), np.full(int(others.sum()), p.brake_share)])
-        near = (world.agent_radii[row], centers, radii, vels, shares, np.arange(len(radii)) >= len(world.obstacle_radii))
+        is_agent = np.arange(len(radii)) >= len(world.obstacle_radii)
+        near = Neighbours(world.agent_radii[row], centers, radii, vels, np.where(is_agent, p.brake_share, 1.0), is_agent)
         u_beta, active = beta_input(
             state[0:2], state[2:4], world.agent_radii[row], centers, radii, vels, world.arena, p.beta,
             p.a_max if p.beta_closing else 0.0, p.alpha,
@@ -191,8 +206,7 @@ class Hunter:
             return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, None, near)
         boost = u_beta if active else None
         window = p.exit_window if self.planning else p.window
-        slot = world.target_position + world.ring.radius * np.array([np.cos(fc.phi_d[row]), np.sin(fc.phi_d[row])])
-        near_slot = float(np.hypot(*(state[0:2] - slot))) < p.final_approach
+        near_slot = float(np.hypot(*(state[0:2] - fc.slot(row)))) < p.final_approach
         self.planning = not near_slot and fc.interacts(row, window)
         if self.planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
@@ -217,10 +231,10 @@ class Hunter:
             state = world.agent_states[intent.row]
             u = limit_input((u + intent.u_beta)[None], state[None], self.params.v_max, self.params.a_max)[0]
             mode = "beta"
-        if self.params.brake and intent.neighbours:
-            radius, centers, radii, vels, shares, soft = intent.neighbours
-            u, _ = brake_filter(u, world.agent_states[intent.row], radius, centers, radii, vels, world.arena,
-                                self.params.a_max, self.params.alpha, self.params.dt, self.params.brake_gap, shares=shares, soft=soft)
+        nb, p = intent.neighbours, self.params
+        if p.brake and nb is not None:
+            u, _ = brake_filter(u, world.agent_states[intent.row], nb.radius, nb.centers, nb.radii, nb.velocities,
+                                world.arena, p.a_max, p.alpha, p.dt, p.brake_gap, shares=nb.shares, soft=nb.agents)
         return self.setpoint(world.tick, u, mode)
 
     def hold(self, state: np.ndarray) -> np.ndarray:

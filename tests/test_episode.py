@@ -91,3 +91,22 @@ def test_malformed_scenario_is_one_line_and_exit_2(tmp_path):
 def test_unknown_param_is_a_clear_error(capsys):
     assert main(["sim", "--inprocess", "--param", "k_z=3"]) == 2
     assert "unknown parameter 'k_z'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["u_trap", "wall_gap"])
+def test_hard_hand_made_cases_capture_without_collision(name):
+    s = run(f"{EXAMPLES}/{name}.toml")
+    assert s["captured"] and s["collisions"] == 0, s
+
+
+@pytest.mark.slow
+def test_a_dense_arena_captures_without_collision():
+    s = run("static", 50, 1)
+    assert s["captured"] and s["collisions"] == 0, s
+
+
+def test_the_papers_variant_still_hunts():
+    # 4-connected planner, the target's cell as the goal, beta alone when active, no brake filter
+    s = run("static", 10, 0, connectivity=4, plan_goal="target", beta_mode="replace", brake=False)
+    assert s["captured"], s
