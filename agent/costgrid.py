@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
@@ -122,16 +124,27 @@ def shifted_min_diagonal(a: np.ndarray) -> np.ndarray:
 
 
 def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
-    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: repeated whole-grid
-    relaxation until nothing changes (a Bellman-Ford sweep; the grids here settle in ~path-length sweeps)."""
-    dist = np.where(seeds, 0.0, INF)
+    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: Dijkstra on the
+    grid graph of passable cells (scipy's, in C); tests pin it to a plain Bellman-Ford relaxation."""
     passable = free | seeds
-    while True:
-        new = np.minimum(dist, np.minimum(shifted_min(dist) + w_axis, shifted_min_diagonal(dist) + w_diag))
-        new[~passable] = INF
-        if np.array_equal(new, dist):
-            return dist
-        dist = new
+    nx, ny = passable.shape
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, wts = [], [], []
+    for dx, dy, wt in ((1, 0, w_axis), (0, 1, w_axis), (1, 1, w_diag), (1, -1, w_diag)):
+        a = passable[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)]
+        b = passable[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None]
+        both = a & b
+        src = idx[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)][both]
+        dst = idx[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None][both]
+        rows += [src, dst]
+        cols += [dst, src]
+        wts += [np.full(len(src), wt)] * 2
+    graph = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+    sources = idx[seeds]
+    if len(sources) == 0:
+        return np.full(passable.shape, INF)
+    dist = dijkstra(graph, directed=False, indices=sources, min_only=True)
+    return dist.reshape(nx, ny)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:

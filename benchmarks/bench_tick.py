@@ -1,6 +1,6 @@
 """Time one control tick (all agents: prepare + act, in priority order) and the cost grid alone.
 
-    python benchmarks/bench_tick.py [--seeds 3] [--ticks 150]
+    python benchmarks/bench_tick.py [--seeds 3] [--ticks 150] [--param NAME=VALUE ...]
 
 A tick is timed on real episodes (the first --ticks ticks of seeds 0..--seeds-1), so the mix of encircling
 and planning agents is the real one. "grid" is Algorithm 1 plus one agent's plan from scratch: the
@@ -22,11 +22,11 @@ from world.scenario import generate
 from world.sim import Simulator
 
 
-def tick_times(kind: str, m: int, seeds: int, ticks: int) -> list[float]:
+def tick_times(kind: str, m: int, seeds: int, ticks: int, params: Params) -> list[float]:
     out = []
     for seed in range(seeds):
         sim = Simulator(generate(kind, m, 5, seed))
-        params, cache, table = Params(), ForecastCache(), ReservationTable()
+        cache, table = ForecastCache(), ReservationTable()
         world = sim.state()
         hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
         for _ in range(ticks):
@@ -38,10 +38,9 @@ def tick_times(kind: str, m: int, seeds: int, ticks: int) -> list[float]:
     return out
 
 
-def grid_times(kind: str, m: int, repeats: int = 50) -> list[float]:
+def grid_times(kind: str, m: int, p: Params, repeats: int = 50) -> list[float]:
     """Algorithm 1 and one agent's planning from scratch: both occupancies, the wavefront, the backward pass."""
     w = Simulator(generate(kind, m, 5, 0)).state()
-    p = Params()
     h = Hunter(0, p)
     phi_d = h.assignment(w)
     out = []
@@ -49,7 +48,8 @@ def grid_times(kind: str, m: int, repeats: int = 50) -> list[float]:
         t0 = time.perf_counter()
         fc = Forecast.build(w, phi_d, p)
         cost = fc.cell_costs()
-        planner.plan(cost, np.zeros(cost.shape, dtype=bool), fc.grid.cell_of(w.agent_states[0, 0:2]), fc.goal_cell(0))
+        start = fc.grid.cell_of(w.agent_states[0, 0:2])
+        planner.plan(cost, np.zeros(cost.shape, dtype=bool), start, fc.goal_cell(0), p.j_t, p.j_s, p.connectivity)
         out.append(time.perf_counter() - t0)
     return out
 
@@ -62,16 +62,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--ticks", type=int, default=150)
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
+    params = Params().with_overrides(dict(a.split("=", 1) for a in args.param))
     print("| case | median (ms) | p90 (ms) | max (ms) |")
     print("|---|---|---|---|")
     for kind in ("static", "moving"):
         for m in (10, 50):
-            t = tick_times(kind, m, args.seeds, args.ticks)
+            t = tick_times(kind, m, args.seeds, args.ticks, params)
             print(f"| tick, 5 agents, {kind} {m} | {ms(t, .5):.2f} | {ms(t, .9):.2f} | {1000 * max(t):.2f} |")
     for kind in ("static", "moving"):
         for m in (10, 50):
-            g = grid_times(kind, m)
+            g = grid_times(kind, m, params)
             print(f"| cost grid alone, {kind} {m} | {ms(g, .5):.2f} | {ms(g, .9):.2f} | {1000 * max(g):.2f} |")
 
 

@@ -96,3 +96,55 @@ def test_occupancy_inflates_every_circle():
         for c, r in zip(centers[n], radii):
             expect |= np.hypot(x - c[0], y - c[1]) < r + 0.3
         assert np.array_equal(blocked[n], expect)
+
+
+def bellman_ford(free, seeds, w_axis, w_diag):
+    """The plain transcription the fast 8-connected wavefront is pinned to: relax every cell until stable."""
+    dist = np.where(seeds, 0.0, np.inf)
+    passable = free | seeds
+    while True:
+        new = np.minimum(dist, np.minimum(cg.shifted_min(dist) + w_axis, cg.shifted_min_diagonal(dist) + w_diag))
+        new[~passable] = np.inf
+        if np.array_equal(new, dist):
+            return dist
+        dist = new
+
+
+def test_weighted_wavefront_equals_bellman_ford():
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        free = rng.random((30, 22)) > 0.3
+        seeds = np.zeros_like(free)
+        seeds[rng.integers(30), rng.integers(22)] = True
+        fast = cg.weighted_wavefront(free, seeds, 2.0, 1.0 + 2**0.5)
+        assert np.allclose(fast, bellman_ford(free, seeds, 2.0, 1.0 + 2**0.5))
+
+
+def test_eight_connected_grid_equals_brute_force():
+    rng = np.random.default_rng(4)
+    blocked = rng.random((3, 4, 3)) > 0.8
+    goal = np.zeros((4, 3), dtype=bool)
+    goal[3, 2] = True
+    blocked[-1, 3, 2] = False
+    j = cg.cost_grid(blocked, goal, 1.0, 1.0, connectivity=8)
+    j_final = cg.final_layer(~blocked[-1], goal, 1.0, 1.0, 8)
+    moves, costs = cg.actions(8), cg.action_costs(8, 1.0, 1.0)
+    layers, nx, ny = blocked.shape
+    for n in range(layers):
+        for x in range(nx):
+            for y in range(ny):
+                if blocked[n, x, y]:
+                    assert j[n, x, y] == np.inf
+                    continue
+                best = np.inf
+                for seq in itertools.product(range(len(moves)), repeat=layers - 1 - n):
+                    cx, cy, c, ok = x, y, 0.0, True
+                    for m, a in enumerate(seq, start=n + 1):
+                        cx, cy = cx + moves[a][0], cy + moves[a][1]
+                        if not (0 <= cx < nx and 0 <= cy < ny) or blocked[m, cx, cy]:
+                            ok = False
+                            break
+                        c += costs[a]
+                    if ok:
+                        best = min(best, c + j_final[cx, cy])
+                assert np.isclose(j[n, x, y], best) or (np.isinf(best) and np.isinf(j[n, x, y]))
