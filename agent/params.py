@@ -43,6 +43,17 @@ class Params:
     brake_share: float = 1.0  # part of the braking between two agents each takes on (0.5: trust the other's filter)
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
+    def __post_init__(self) -> None:
+        choices = {"connectivity": (4, 8), "plan_goal": ("slot", "target"), "beta_mode": ("add", "replace")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, got {getattr(self, name)!r}")
+        for name in ("dt", "alpha", "max_tilt_deg", "v_max", "window", "exit_window", "dt_plan", "cell"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.dt_plan < self.dt:
+            raise ValueError("dt_plan must be at least dt")
+
     @property
     def a_max(self) -> float:
         return dynamics.max_acceleration(self.max_tilt_deg)

@@ -110,3 +110,15 @@ def test_the_papers_variant_still_hunts():
     # 4-connected planner, the target's cell as the goal, beta alone when active, no brake filter
     s = run("static", 10, 0, connectivity=4, plan_goal="target", beta_mode="replace", brake=False)
     assert s["captured"], s
+
+
+@pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "brake=maybe", "plan_goal=center"])
+def test_bad_param_values_are_one_clear_error(bad, capsys):
+    assert main(["sim", "--inprocess", "--param", bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hunt: error: --param")
+
+
+def test_unwritable_plot_fails_before_the_episode(tmp_path, capsys):
+    assert main(["sim", "--inprocess", "--plot", str(tmp_path / "missing" / "x.png")]) == 2
+    assert "cannot write" in capsys.readouterr().err

@@ -113,6 +113,9 @@ def cmd_sim(args, parser) -> int:
         return EXIT_USAGE
     from tools.episode import run_mpc
 
+    if args.plot and not _writable(args.plot):
+        print(f"hunt: error: cannot write {args.plot}: its folder does not exist or is not writable", file=sys.stderr)
+        return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
     episode = run_mpc(scenario, params, hold=args.hold)
@@ -133,6 +136,13 @@ def cmd_sim(args, parser) -> int:
     else:
         print(describe(summary) + (f"\nplot: {args.plot}" if args.plot else ""))
     return 0
+
+
+def _writable(path: str) -> bool:
+    import os
+
+    folder = os.path.dirname(os.path.abspath(path))
+    return os.path.isdir(folder) and os.access(folder, os.W_OK) and not os.path.isdir(path)
 
 
 def describe(s: dict) -> str:
