@@ -73,7 +73,8 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     """Blocked cells (L, nx, ny) for circles at `centers` (L, M, 2) (one row per layer) of `radii` (M,),
     each grown by `inflate`; plus a band of `inflate` along the walls.
 
-    Only a square patch around each circle is tested, so the cost is L * M * patch, not L * M * cells.
+    Only a square patch around each circle is tested, so the cost is L * M * patch, not L * M * cells, and a
+    circle that stays put is tested in one layer only.
     """
     nx, ny = grid.shape
     layers = centers.shape[0]
@@ -85,6 +86,12 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     m = centers.shape[1]
     if m == 0:
         return blocked
+    still = np.all(centers == centers[0:1], axis=(0, 2))
+    if still.any() and layers > 1:  # circles that do not move are rasterised once, not once per layer
+        blocked |= occupancy(grid, centers[0:1, still], radii[still], inflate)[0]
+        if still.all():
+            return blocked
+        centers, radii = centers[:, ~still], radii[~still]
     reach = radii + inflate  # (M,)
     half = int(math.ceil(float(reach.max()) / grid.cell)) + 1
     offs = np.arange(-half, half + 1)

@@ -85,12 +85,15 @@ def plan(
     occupied[0] = 0.0
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
-    around = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
-    through = final_layer(free, goal_mask, j_t, j_s, connectivity)
-    if not np.isfinite(through[free]).any():
-        through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
-    # cells cut off from the goal by agents sitting at t_f still get a finite (dear) cost-to-go
-    j_final = np.minimum(around, through + DETOUR_PENALTY * (j_s + j_t))
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
+    reach = len(cost)  # the window cannot take the agent further than this many cells
+    box = (slice(max(start[0] - reach, 0), start[0] + reach + 1), slice(max(start[1] - reach, 0), start[1] + reach + 1))
+    if np.any(free[box] & ~np.isfinite(j_final[box])):
+        # cells cut off from the goal (by agents sitting at t_f, or by obstacles) get a finite, dear cost-to-go
+        through = final_layer(free, goal_mask, j_t, j_s, connectivity)
+        if not np.isfinite(through[free]).any():
+            through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
+        j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
     j = backward(j_final, occupied, j_t, j_s, connectivity)
     return extract(j, start, j_t, j_s, goal, connectivity)
 

@@ -148,3 +148,19 @@ def test_eight_connected_grid_equals_brute_force():
                     if ok:
                         best = min(best, c + j_final[cx, cy])
                 assert np.isclose(j[n, x, y], best) or (np.isinf(best) and np.isinf(j[n, x, y]))
+
+
+def test_occupancy_of_still_and_moving_circles_matches_a_plain_loop():
+    grid = cg.Grid(15.0, 15.0, 0.25)
+    rng = np.random.default_rng(1)
+    centers = np.repeat(rng.uniform(0, 15, (1, 12, 2)), 6, axis=0)
+    centers[:, 4:8] += np.arange(6)[:, None, None] * 0.3  # four of them move
+    radii = rng.uniform(0.3, 1.0, 12)
+    blocked = cg.occupancy(grid, centers, radii, 0.3)
+    xs, ys = grid.centers()
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    for n in range(6):
+        expect = (x < 0.3) | (x > 14.7) | (y < 0.3) | (y > 14.7)
+        for c, r in zip(centers[n], radii):
+            expect |= np.hypot(x - c[0], y - c[1]) < r + 0.3
+        assert np.array_equal(blocked[n], expect)
