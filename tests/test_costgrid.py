@@ -7,8 +7,9 @@ from agent import costgrid as cg
 from agent.planner import extract
 
 
-def brute_force(blocked, j_final, j_t, j_s):
+def brute_force(blocked, j_final, j_t, j_s, connectivity=4):
     """J(n, c) by enumerating every action sequence from (n, c) to the last layer."""
+    moves, costs = cg.actions(connectivity), cg.action_costs(connectivity, j_t, j_s)
     layers, nx, ny = blocked.shape
     j = np.full(blocked.shape, np.inf)
     for n in range(layers):
@@ -16,15 +17,14 @@ def brute_force(blocked, j_final, j_t, j_s):
             if blocked[n, x, y]:
                 continue
             best = np.inf
-            for seq in itertools.product(range(5), repeat=layers - 1 - n):
+            for seq in itertools.product(range(len(moves)), repeat=layers - 1 - n):
                 cx, cy, cost, ok = x, y, 0.0, True
                 for m, a in enumerate(seq, start=n + 1):
-                    dx, dy = cg.ACTIONS[a]
-                    cx, cy = cx + dx, cy + dy
+                    cx, cy = cx + moves[a][0], cy + moves[a][1]
                     if not (0 <= cx < nx and 0 <= cy < ny) or blocked[m, cx, cy]:
                         ok = False
                         break
-                    cost += j_t if a == 0 else j_s + j_t
+                    cost += costs[a]
                 if ok:
                     best = min(best, cost + j_final[cx, cy])
             j[n, x, y] = best
@@ -84,18 +84,23 @@ def test_extracted_path_attains_the_cost():
     assert path[1].tolist() != [1, 6]  # progress now, not later
 
 
+def plain_occupancy(grid, centers, radii, inflate):
+    xs, ys = grid.centers()
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    out = []
+    for layer in centers:
+        expect = (x < inflate) | (x > grid.width - inflate) | (y < inflate) | (y > grid.height - inflate)
+        for c, r in zip(layer, radii):
+            expect |= np.hypot(x - c[0], y - c[1]) < r + inflate
+        out.append(expect)
+    return np.array(out)
+
+
 def test_occupancy_inflates_every_circle():
     grid = cg.Grid(6.0, 5.0, 0.25)
     centers = np.array([[[2.0, 2.2], [4.1, 3.3]], [[2.5, 2.2], [4.1, 3.0]]])
     radii = np.array([0.5, 0.8])
-    blocked = cg.occupancy(grid, centers, radii, 0.3)
-    xs, ys = grid.centers()
-    x, y = np.meshgrid(xs, ys, indexing="ij")
-    for n in range(2):
-        expect = (x < 0.3) | (x > 5.7) | (y < 0.3) | (y > 4.7)
-        for c, r in zip(centers[n], radii):
-            expect |= np.hypot(x - c[0], y - c[1]) < r + 0.3
-        assert np.array_equal(blocked[n], expect)
+    assert np.array_equal(cg.occupancy(grid, centers, radii, 0.3), plain_occupancy(grid, centers, radii, 0.3))
 
 
 def bellman_ford(free, seeds, w_axis, w_diag):
@@ -128,26 +133,7 @@ def test_eight_connected_grid_equals_brute_force():
     blocked[-1, 3, 2] = False
     j = cg.cost_grid(blocked, goal, 1.0, 1.0, connectivity=8)
     j_final = cg.final_layer(~blocked[-1], goal, 1.0, 1.0, 8)
-    moves, costs = cg.actions(8), cg.action_costs(8, 1.0, 1.0)
-    layers, nx, ny = blocked.shape
-    for n in range(layers):
-        for x in range(nx):
-            for y in range(ny):
-                if blocked[n, x, y]:
-                    assert j[n, x, y] == np.inf
-                    continue
-                best = np.inf
-                for seq in itertools.product(range(len(moves)), repeat=layers - 1 - n):
-                    cx, cy, c, ok = x, y, 0.0, True
-                    for m, a in enumerate(seq, start=n + 1):
-                        cx, cy = cx + moves[a][0], cy + moves[a][1]
-                        if not (0 <= cx < nx and 0 <= cy < ny) or blocked[m, cx, cy]:
-                            ok = False
-                            break
-                        c += costs[a]
-                    if ok:
-                        best = min(best, c + j_final[cx, cy])
-                assert np.isclose(j[n, x, y], best) or (np.isinf(best) and np.isinf(j[n, x, y]))
+    assert np.allclose(j, brute_force(blocked, j_final, 1.0, 1.0, connectivity=8))
 
 
 def test_occupancy_of_still_and_moving_circles_matches_a_plain_loop():
@@ -156,11 +142,4 @@ def test_occupancy_of_still_and_moving_circles_matches_a_plain_loop():
     centers = np.repeat(rng.uniform(0, 15, (1, 12, 2)), 6, axis=0)
     centers[:, 4:8] += np.arange(6)[:, None, None] * 0.3  # four of them move
     radii = rng.uniform(0.3, 1.0, 12)
-    blocked = cg.occupancy(grid, centers, radii, 0.3)
-    xs, ys = grid.centers()
-    x, y = np.meshgrid(xs, ys, indexing="ij")
-    for n in range(6):
-        expect = (x < 0.3) | (x > 14.7) | (y < 0.3) | (y > 14.7)
-        for c, r in zip(centers[n], radii):
-            expect |= np.hypot(x - c[0], y - c[1]) < r + 0.3
-        assert np.array_equal(blocked[n], expect)
+    assert np.array_equal(cg.occupancy(grid, centers, radii, 0.3), plain_occupancy(grid, centers, radii, 0.3))
