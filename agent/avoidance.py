@@ -1,6 +1,7 @@
-"""Emergency collision avoidance (Sec. III-C, eq. 30): Olfati-Saber's beta term.
+"""Collision avoidance: the paper's emergency term (Sec. III-C, eq. 30, Olfati-Saber's beta term) and the
+brake filter that has the last word on every input (ours, see `brake_filter`).
 
-Every obstacle, every other agent and every arena wall near agent i is replaced by a virtual agent
+Beta: every obstacle, every other agent and every arena wall near agent i is replaced by a virtual agent
 (q_hat, p_hat) on its boundary (Olfati-Saber 2006, Sec. VII); the repulsive potential phi_beta pushes agent i
 away from it and the b-weighted velocity term damps the approach. Only the beta term of the flocking algorithm
 is used: alignment is unnecessary and target seeking is the encirclement's job.
@@ -138,44 +139,38 @@ def stopping_distance(closing: np.ndarray, accel: np.ndarray, a_brake: float, al
 
 
 def nearest_admissible(u: np.ndarray, normals: np.ndarray, need: np.ndarray, a_max: float) -> np.ndarray:
-    """argmin |v - u| over inputs v with v . n_k <= -need_k for every k and |v| <= a_max: a 2-D quadratic
-    programme solved exactly by checking every candidate vertex (u itself, its projections on each line and
-    on the disc, the lines' pairwise crossings, the lines' crossings with the circle). When no input meets all
-    constraints (the agent is pinched), the first k that can be met are, for the largest k: the caller orders
-    the constraints by urgency. One constraint alone can always be met (need <= a_max)."""
+    """argmin |v - u| over inputs v with v . n_k <= -need_k for every k and |v| <= a_max. When no input meets
+    all constraints (the agent is pinched), the first k that can be met are, for the largest k: the caller
+    orders the constraints by urgency. One constraint alone can always be met (need <= a_max)."""
+    for k in range(len(need), 0, -1):
+        v = _nearest_meeting(u, normals[:k], need[:k], a_max)
+        if v is not None:
+            return v
+    return u * min(1.0, a_max / max(np.hypot(*u), 1e-12))
 
-    def solve_subset(k: int) -> np.ndarray | None:
-        return nearest_admissible(u, normals[:k], need[:k], a_max)
 
-    def solve(need_scaled: np.ndarray) -> np.ndarray | None:
-        cands = [u, u * min(1.0, a_max / max(np.hypot(*u), 1e-12))]
-        for k, nk in enumerate(normals):
-            cands.append(u - (u @ nk + need_scaled[k]) * nk)
-            c = -need_scaled[k]  # the line nk . v = c, foot at c nk, direction t
-            t = np.array([-nk[1], nk[0]])
-            half = a_max**2 - c * c
-            if half >= 0:
-                cands += [c * nk + np.sqrt(half) * t, c * nk - np.sqrt(half) * t]
-            for l in range(k + 1, len(normals)):
-                m = np.array([nk, normals[l]])
-                if abs(np.linalg.det(m)) > 1e-9:
-                    cands.append(np.linalg.solve(m, -need_scaled[[k, l]]))
-        cands = np.array(cands)
-        ok = np.all(cands @ normals.T <= -need_scaled[None, :] + 1e-9, axis=1) & (np.hypot(cands[:, 0], cands[:, 1]) <= a_max + 1e-9)
-        if not ok.any():
-            return None
-        cands = cands[ok]
-        return cands[int(np.argmin(np.sum((cands - u) ** 2, axis=1)))]
-
-    best = solve(need)
-    if best is not None:
-        return best
-    # pinched: honour the constraints in order (the caller sorts them by urgency) as far as possible
-    for k in range(len(need) - 1, 0, -1):
-        best = solve_subset(k)
-        if best is not None:
-            return best
-    return u
+def _nearest_meeting(u: np.ndarray, normals: np.ndarray, need: np.ndarray, a_max: float) -> np.ndarray | None:
+    """The 2-D quadratic programme solved exactly: the optimum is one of the candidate vertices (u itself,
+    its projections on each line and on the disc, the lines' pairwise crossings, the lines' crossings with
+    the circle); None if no candidate is admissible."""
+    cands = [u, u * min(1.0, a_max / max(np.hypot(*u), 1e-12))]
+    for k, nk in enumerate(normals):
+        cands.append(u - (u @ nk + need[k]) * nk)
+        c = -need[k]  # the line nk . v = c: foot at c nk, direction t
+        t = np.array([-nk[1], nk[0]])
+        half = a_max**2 - c * c
+        if half >= 0:
+            cands += [c * nk + np.sqrt(half) * t, c * nk - np.sqrt(half) * t]
+        for j in range(k + 1, len(normals)):
+            m = np.array([nk, normals[j]])
+            if abs(np.linalg.det(m)) > 1e-9:
+                cands.append(np.linalg.solve(m, -need[[k, j]]))
+    cands = np.array(cands)
+    ok = np.all(cands @ normals.T <= -need[None, :] + 1e-9, axis=1) & (np.hypot(cands[:, 0], cands[:, 1]) <= a_max + 1e-9)
+    if not ok.any():
+        return None
+    cands = cands[ok]
+    return cands[int(np.argmin(np.sum((cands - u) ** 2, axis=1)))]
 
 
 def required_braking(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, a_max: float, alpha: float) -> np.ndarray:
