@@ -130,10 +130,8 @@ def shifted_min_diagonal(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
-    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: Dijkstra on the
-    grid graph of passable cells (scipy's, in C); tests pin it to a plain Bellman-Ford relaxation."""
-    passable = free | seeds
+def _grid_edges(passable: np.ndarray, w_axis: float, w_diag: float) -> csr_matrix:
+    """The 8-connected grid graph of passable cells, both directions, as a sparse matrix."""
     nx, ny = passable.shape
     idx = np.arange(nx * ny).reshape(nx, ny)
     rows, cols, wts = [], [], []
@@ -146,12 +144,46 @@ def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_dia
         rows += [src, dst]
         cols += [dst, src]
         wts += [np.full(len(src), wt)] * 2
-    graph = csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
-    sources = idx[seeds]
+    return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+
+
+def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
+    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: Dijkstra on the
+    grid graph of passable cells (scipy's, in C); tests pin it to a plain Bellman-Ford relaxation."""
+    passable = free | seeds
+    sources = np.flatnonzero(seeds)
     if len(sources) == 0:
         return np.full(passable.shape, INF)
-    dist = dijkstra(graph, directed=False, indices=sources, min_only=True)
-    return dist.reshape(nx, ny)
+    dist = dijkstra(_grid_edges(passable, w_axis, w_diag), directed=False, indices=sources, min_only=True)
+    return dist.reshape(passable.shape)
+
+
+class GridGraph:
+    """`weighted_wavefront` for many queries on one free mask: the graph is built once (per world state) and
+    each query prices the edges of its extra removed cells out instead of rebuilding it. Same results."""
+
+    def __init__(self, free: np.ndarray, w_axis: float, w_diag: float) -> None:
+        self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
+        self.graph = _grid_edges(free, w_axis, w_diag)
+        self._rows = np.repeat(np.arange(free.size), np.diff(self.graph.indptr))
+
+    def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None) -> np.ndarray:
+        if np.any(seeds & ~self.free):  # a seed in a blocked cell counts as free: rebuild for that rare case
+            free = self.free if removed is None else self.free & ~removed
+            return weighted_wavefront(free, seeds, self.w_axis, self.w_diag)
+        graph = self.graph
+        if removed is not None and np.any(removed & self.free):
+            cut = (removed & ~seeds).ravel()
+            data = graph.data.copy()
+            data[cut[self._rows] | cut[graph.indices]] = INF
+            graph = csr_matrix((data, graph.indices, graph.indptr), shape=graph.shape)
+        sources = np.flatnonzero(seeds)
+        if len(sources) == 0:
+            return np.full(self.free.shape, INF)
+        dist = dijkstra(graph, directed=False, indices=sources, min_only=True).reshape(self.free.shape)
+        if removed is not None:
+            dist[removed & ~seeds] = INF
+        return dist
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -200,10 +232,15 @@ def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, conn
     return j
 
 
-def final_layer(free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4) -> np.ndarray:
-    """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs."""
+def final_layer(
+    free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None
+) -> np.ndarray:
+    """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs. With
+    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed."""
     if connectivity == 4:
         return wavefront(free, goal) * (j_s + j_t)
+    if graph is not None:
+        return graph.distances(goal, graph.free & ~free)
     return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
 
 

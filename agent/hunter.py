@@ -52,6 +52,7 @@ class Forecast:
     _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
     _pred_state: np.ndarray | None = field(default=None, repr=False)
     _cost: np.ndarray | None = field(default=None, repr=False)
+    _graph: costgrid.GridGraph | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
@@ -91,6 +92,15 @@ class Forecast:
             soft = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
             self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
         return self._cost
+
+    def grid_graph(self) -> costgrid.GridGraph | None:
+        """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""
+        p = self.params
+        if p.connectivity != 8:
+            return None
+        if self._graph is None:
+            self._graph = costgrid.GridGraph(self.cell_costs()[-1] < costgrid.BLOCKED, p.j_s + p.j_t, costgrid.SQRT2 * p.j_s + p.j_t)
+        return self._graph
 
     def goal_cell(self, row: int) -> tuple[int, int]:
         """Where the planner leads an agent at t_f: the target's cell (the paper) or the agent's own slot on
@@ -260,7 +270,7 @@ class Hunter:
         for _ in range(2):  # a refused claim (a race with another process) gets one fresh try
             claims = table.claims(world.tick, before=intent.priority)
             reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
-            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity)
+            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity, fc.grid_graph())
             if cells is None:
                 return None
             if table.claim(world.tick, self.agent_id, intent.priority, cells):

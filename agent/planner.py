@@ -15,7 +15,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from agent.costgrid import BLOCKED, INF, action_costs, actions, backward, cell_costs, final_layer
+from agent.costgrid import BLOCKED, INF, GridGraph, action_costs, actions, backward, cell_costs, final_layer
 
 
 DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
@@ -69,15 +69,16 @@ def plan(
     j_t: float = 1.0,
     j_s: float = 1.0,
     connectivity: int = 4,
+    graph: GridGraph | None = None,
 ) -> np.ndarray | None:
     """Cells (L, 2) from `start` at layer 0 towards `goal`, through per-layer cell costs `cost` (BLOCKED where
     an obstacle is touched, or a boolean array) avoiding cells `reserved` by higher-priority agents; None if
     not even the first step is possible.
 
     The wavefront of J(t_f) treats the cells reserved at t_f as obstacles too, so an agent is led around one
-    that sits on the ring rather than told to wait for it beyond the window; where those cells cut it off
-    from the goal altogether, the wavefront through them, plus DETOUR_PENALTY steps, takes over. The start
-    cell is never refused (the agent is there).
+    that sits on the ring rather than told to wait for it beyond the window; where those cells cut the agent
+    off from the goal altogether, the wavefront through them, plus DETOUR_PENALTY steps, takes over for the
+    cells they cut off. The start cell is never refused (the agent is there).
     """
     if cost.dtype == bool:
         cost = cell_costs(cost)
@@ -85,12 +86,11 @@ def plan(
     occupied[0] = 0.0
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
-    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
-    reach = len(cost)  # the window cannot take the agent further than this many cells
-    box = (slice(max(start[0] - reach, 0), start[0] + reach + 1), slice(max(start[1] - reach, 0), start[1] + reach + 1))
-    if np.any(free[box] & ~np.isfinite(j_final[box])):
-        # cells cut off from the goal (by agents sitting at t_f, or by obstacles) get a finite, dear cost-to-go
-        through = final_layer(free, goal_mask, j_t, j_s, connectivity)
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph)
+    if not np.isfinite(j_final[tuple(start)]):
+        # the agent's own cell is cut off from the goal (by agents sitting at t_f, or it is inside a margin):
+        # cells without a way around get a finite, dear cost-to-go through the others' cells
+        through = final_layer(free, goal_mask, j_t, j_s, connectivity, graph)
         if not np.isfinite(through[free]).any():
             through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))

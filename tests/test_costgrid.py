@@ -143,3 +143,16 @@ def test_occupancy_of_still_and_moving_circles_matches_a_plain_loop():
     centers[:, 4:8] += np.arange(6)[:, None, None] * 0.3  # four of them move
     radii = rng.uniform(0.3, 1.0, 12)
     assert np.array_equal(cg.occupancy(grid, centers, radii, 0.3), plain_occupancy(grid, centers, radii, 0.3))
+
+
+def test_grid_graph_queries_equal_fresh_wavefronts():
+    rng = np.random.default_rng(9)
+    free = rng.random((25, 20)) > 0.25
+    graph = cg.GridGraph(free, 2.0, 1.0 + 2**0.5)
+    for _ in range(8):
+        seeds = np.zeros_like(free)
+        seeds[rng.integers(25), rng.integers(20)] = True
+        removed = rng.random(free.shape) > 0.9
+        expect = cg.weighted_wavefront(free & ~removed, seeds, 2.0, 1.0 + 2**0.5)
+        got = cg.final_layer(free & ~removed, seeds, 1.0, 1.0, 8, graph)
+        assert np.allclose(np.where(np.isinf(expect), -1, expect), np.where(np.isinf(got), -1, got))
