@@ -82,31 +82,25 @@ def polar_errors(
     so the velocity and acceleration rows stay exact derivatives of the clipped error. The radial error is
     never clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
     """
-    p = states[:, 0:2] - target_p
-    v = states[:, 2:4] - target_v
-    a = states[:, 4:6] - target_a
-    r = np.maximum(np.hypot(p[:, 0], p[:, 1]), 1e-6)
-    phi = np.arctan2(p[:, 1], p[:, 0])
-    cross_pv = p[:, 0] * v[:, 1] - p[:, 1] * v[:, 0]
-    cross_pa = p[:, 0] * a[:, 1] - p[:, 1] * a[:, 0]
-    rdot = np.einsum("ij,ij->i", p, v) / r
-    phidot = cross_pv / r**2
-    rddot = (np.einsum("ij,ij->i", v, v) + np.einsum("ij,ij->i", p, a)) / r - rdot**2 / r
-    phiddot = cross_pa / r**2 - 2 * rdot * phidot / r
+    px, py = states[:, 0] - target_p[0], states[:, 1] - target_p[1]
+    vx, vy = states[:, 2] - target_v[0], states[:, 3] - target_v[1]
+    ax, ay = states[:, 4] - target_a[0], states[:, 5] - target_a[1]
+    r = np.maximum(np.hypot(px, py), 1e-6)
+    phi = np.arctan2(py, px)
+    rdot = (px * vx + py * vy) / r
+    phidot = (px * vy - py * vx) / r**2
+    rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot**2 / r
+    phiddot = (px * ay - py * ax) / r**2 - 2 * rdot * phidot / r
     dphi = wrap(phi - phi_d)
     if math.isfinite(arc_sat):
         dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
-    e = np.stack(
-        [
-            r - r_d,
-            r * dphi,
-            rdot,
-            rdot * dphi + r * phidot,
-            rddot,
-            rddot * dphi + 2 * rdot * phidot + r * phiddot,
-        ],
-        axis=1,
-    )
+    e = np.empty((len(r), 6))
+    e[:, 0] = r - r_d
+    e[:, 1] = r * dphi
+    e[:, 2] = rdot
+    e[:, 3] = rdot * dphi + r * phidot
+    e[:, 4] = rddot
+    e[:, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
     return e, phi
 
 
@@ -121,9 +115,10 @@ def polar_inputs(e: np.ndarray, phi: np.ndarray, k_self: np.ndarray, k_other: np
     total = e.sum(axis=0)
     u_polar = e @ k_self.T + (total[None, :] - e) @ k_other.T  # (N, 2): [u_r, u_phi]
     c, s = np.cos(phi), np.sin(phi)
-    ux = c * u_polar[:, 0] - s * u_polar[:, 1]
-    uy = s * u_polar[:, 0] + c * u_polar[:, 1]
-    return np.stack([ux, uy], axis=1)
+    u = np.empty_like(u_polar)
+    u[:, 0] = c * u_polar[:, 0] - s * u_polar[:, 1]
+    u[:, 1] = s * u_polar[:, 0] + c * u_polar[:, 1]
+    return u
 
 
 def encirclement_inputs(

@@ -19,7 +19,9 @@ def limit_input(u: np.ndarray, states: np.ndarray, v_max: float, a_max: float) -
     v = states[:, 2:4]
     speed = np.hypot(v[:, 0], v[:, 1])
     vhat = v / np.maximum(speed, 1e-9)[:, None]
-    along = np.einsum("ij,ij->i", u, vhat)
+    along = u[:, 0] * vhat[:, 0] + u[:, 1] * vhat[:, 1]
     cap = SPEED_GAIN * (v_max - speed)
     excess = np.where(speed > 1e-9, np.maximum(along - cap, 0.0), 0.0)
-    return clip_norm(u - excess[:, None] * vhat, a_max)
+    out = u - excess[:, None] * vhat
+    norm = np.hypot(out[:, 0], out[:, 1])[:, None]
+    return out * np.minimum(1.0, a_max / np.maximum(norm, 1e-12))

@@ -113,18 +113,15 @@ def extract(
     window; then to the cell nearer the goal in a straight line (of the many equal staircases, the one that
     hugs the straight line, the same one every tick); then by action order (stay, +x, -x, +y, -y). A path
     stops at a dead end by staying."""
-    layers, nx, ny = j.shape
+    layers = j.shape[0]
+    padded = np.pad(j, ((0, 0), (1, 1), (1, 1)), constant_values=INF)  # off-grid moves cost inf
     path = np.empty((layers, 2), dtype=np.int64)
     path[0] = start
     moves = actions(connectivity)
     cost = action_costs(connectivity, j_t, j_s)
     for n in range(1, layers):
         cand = path[n - 1] + moves
-        ok = (cand[:, 0] >= 0) & (cand[:, 0] < nx) & (cand[:, 1] >= 0) & (cand[:, 1] < ny)
-        vals = np.full(len(moves), INF)
-        togo = np.full(len(moves), INF)
-        vals[ok] = j[n, cand[ok, 0], cand[ok, 1]] + cost[ok]
-        togo[ok] = j[-1, cand[ok, 0], cand[ok, 1]]
+        vals = padded[n, cand[:, 0] + 1, cand[:, 1] + 1] + cost
         best_val = vals.min()
         if not np.isfinite(best_val):
             if n == 1:
@@ -132,7 +129,9 @@ def extract(
             path[n:] = path[n - 1]
             break
         tied = np.flatnonzero(vals <= best_val + 1e-9)
-        tied = tied[togo[tied] <= togo[tied].min() + 1e-9]
+        if len(tied) > 1:
+            togo = padded[-1, cand[tied, 0] + 1, cand[tied, 1] + 1]
+            tied = tied[togo <= togo.min() + 1e-9]
         if goal is not None and len(tied) > 1:
             line = np.hypot(cand[tied, 0] - goal[0], cand[tied, 1] - goal[1])
             tied = tied[[int(np.argmin(line))]]
