@@ -200,20 +200,20 @@ def brake_filter(
     shares: np.ndarray | None = None,
     soft: np.ndarray | None = None,
 ) -> tuple[np.ndarray, bool]:
-    """The last word on one agent's input, in every mode. For everything the agent would be closing on after flying u for one control period (obstacles, other agents, walls), the braking
-    b_k it then needs to stop d_safe short (through the attitude lag) becomes a constraint u . n_k <= -b_k
-    on the input, n_k the unit vector towards it; u is replaced by the nearest input meeting all of them
-    within the attitude limit (cyclic projections onto the half-planes and the disc). Returns (u, changed).
+    """The last word on one agent's input, in every mode. For everything the agent would be closing on after
+    flying u for one control period (obstacles, other agents, walls), the braking b_k it then needs to stop
+    d_safe short (through the attitude lag) becomes a constraint u . n_k <= -b_k on the input, n_k the unit
+    vector towards it; u is replaced by the nearest input meeting all of them within the attitude limit
+    (`nearest_admissible`, an exact 2-D quadratic programme). Returns (u, changed).
 
     The beta term of eq. 30 is a potential: it pushes, but nothing in it knows how far the drone needs to
     stop. This filter does, so no mode (encircling, planning, beta) flies into something it could have
     stopped for; between two things at once it asks only for the braking each really needs. `shares` (one per
-    circle, default 1) is the part of the braking this agent takes on: 1/2 for another agent, which runs the
-    same filter and brakes too (the reciprocity of ORCA). `soft` marks circles that are other agents: when not
+    circle, default 1) is the part of the braking this agent takes on for it: 1/2 for another agent would trust
+    that agent's own filter to brake too (the reciprocity of ORCA). `soft` marks circles that are other agents: when not
     everything can be met, obstacles and walls are honoured first."""
     desired = np.asarray(u, dtype=float)
     centers = centers + dt * velocities
-    w, h = arena
     vel = np.vstack([velocities, np.zeros((4, 2))])
     share = np.concatenate([np.ones(len(centers)) if shares is None else shares, np.ones(4)])
     is_soft = np.concatenate([np.zeros(len(centers), dtype=bool) if soft is None else soft, np.zeros(4, dtype=bool)])
@@ -225,7 +225,7 @@ def brake_filter(
         d = centers - q[None, :]
         dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
         normals = np.vstack([d / dist[:, None], [[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]])
-        gaps = np.concatenate([dist - radii - own_radius, np.array([q[0], w - q[0], q[1], h - q[1]]) - own_radius])
+        gaps = surface_distances(q[None, :], centers, radii, arena)[0] - own_radius
         closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
         accel = normals @ acc
         room = gaps - d_safe

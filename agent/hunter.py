@@ -76,6 +76,12 @@ class Forecast:
             self._predicted = more if self._predicted is None else np.concatenate([self._predicted, more[1:]])
         return self._predicted[:layers]
 
+    def obstacle_track(self, layers: int) -> np.ndarray:
+        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ..., at constant velocity (Algorithm 1, step 1)."""
+        w = self.world
+        t = self.params.dt_plan * np.arange(layers)
+        return w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+
     @property
     def grid(self) -> costgrid.Grid:
         return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
@@ -86,8 +92,7 @@ class Forecast:
         if self._cost is None:
             p, w = self.params, self.world
             radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
-            t = p.dt_plan * np.arange(p.layers)
-            centers = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+            centers = self.obstacle_track(p.layers)
             hard = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.hard_margin)
             soft = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
             self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
@@ -129,9 +134,7 @@ class Forecast:
         layers = int(round(window / p.dt_plan)) + 1
         pred = self.predicted(layers)
         own = pred[:, row]
-        t = p.dt_plan * np.arange(layers)
-        obstacles = w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
-        gaps = surface_distances(own, obstacles, w.obstacle_radii, w.arena)
+        gaps = surface_distances(own, self.obstacle_track(layers), w.obstacle_radii, w.arena)
         if np.any(gaps < w.agent_radii[row] + p.predict_gap):
             return True
         others = w.agent_ids < w.agent_ids[row]
