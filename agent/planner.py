@@ -78,7 +78,8 @@ def plan(
     The wavefront of J(t_f) treats the cells reserved at t_f as obstacles too, so an agent is led around one
     that sits on the ring rather than told to wait for it beyond the window; where those cells cut the agent
     off from the goal altogether, the wavefront through them, plus DETOUR_PENALTY steps, takes over for the
-    cells they cut off. The start cell is never refused (the agent is there).
+    cells they cut off. The start cell is never refused (the agent is there). `graph` (8-connectivity only):
+    the grid graph of the cells free at t_f, built once per world state (`Forecast.grid_graph`).
     """
     if cost.dtype == bool:
         cost = cell_costs(cost)
@@ -88,7 +89,7 @@ def plan(
     free = cost[-1] < BLOCKED
     j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph)
     if not np.isfinite(j_final[tuple(start)]):
-        # the agent's own cell is cut off from the goal (by agents sitting at t_f, or it is inside a margin):
+        # the agent's own cell is cut off from the goal (by agents sitting at t_f, or by obstacles around it):
         # cells without a way around get a finite, dear cost-to-go through the others' cells
         through = final_layer(free, goal_mask, j_t, j_s, connectivity, graph)
         if not np.isfinite(through[free]).any():
