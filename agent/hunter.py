@@ -63,15 +63,19 @@ class Forecast:
         return Forecast(world, params, phi_d, law, law_pred)
 
     def predicted(self, layers: int) -> np.ndarray:
-        """Predicted positions (layers, N, 2) at t = 0, dt_plan, ..."""
-        have = 0 if self._predicted is None else len(self._predicted)
-        if have < layers:
-            w, p = self.world, self.params
+        """Predicted positions (layers, N, 2) at t = 0, dt_plan, ...
+
+        Extended in fixed chunks of the planner window, so the numbers do not depend on which horizon was asked
+        for first: an agent alone in its process computes exactly what agents sharing a forecast compute."""
+        w, p = self.world, self.params
+        chunk = max(p.layers - 1, 1)
+        while self._predicted is None or len(self._predicted) < layers:
+            have = 0 if self._predicted is None else len(self._predicted)
             start = w.agent_states if self._pred_state is None else self._pred_state
             t0 = p.dt_plan * max(have - 1, 0)
             more, self._pred_state = predict_encirclement(
                 start, w.target_position + t0 * w.target_velocity, w.target_velocity, self.phi_d, w.ring.radius,
-                self.law_pred, layers - max(have, 1), p.dt_plan, p.alpha,
+                self.law_pred, chunk, p.dt_plan, p.alpha,
             )
             self._predicted = more if self._predicted is None else np.concatenate([self._predicted, more[1:]])
         return self._predicted[:layers]
@@ -188,16 +192,19 @@ class Hunter:
         self.planning = False  # planned last tick: leaving the planner needs a clear exit_window
 
     def assignment(self, world: WorldState) -> np.ndarray:
-        """Desired angle of every agent row, by the Hungarian algorithm; redone only when the set of agents
-        changes, so it is stable through the hunt and identical in every agent that saw the same state."""
-        members = tuple(int(a) for a in world.agent_ids)
-        if members != self._members:
-            slots = assign_slots(world.agent_states[:, 0:2], world.target_position)
-            self._phi_d = slot_angles(len(members))[slots]
-            self._members = members
+        """Desired angle of every agent row, by the Hungarian algorithm on the positions at the tick the current
+        set of agents began (the world state carries them), so it is stable through the hunt, redone when agents
+        join or leave, and identical in every agent, also one that joined or woke up later."""
+        key = (tuple(int(a) for a in world.agent_ids), world.basis_tick)
+        if key != self._members:
+            positions, target = world.assignment_basis()
+            slots = assign_slots(positions, target)
+            self._phi_d = slot_angles(len(key[0]))[slots]
+            self._members = key
         return self._phi_d
 
-    def prepare(self, world: WorldState) -> Intent:
+    def prepare(self, world: WorldState, planning: bool = True) -> Intent:
+        """`planning=False` (no reservation table reachable): encircle with beta and the brake filter only."""
         row = world.index_of(self.agent_id)
         if world.stale:
             return Intent("hover", (ENCIRCLE_CLASS, self.agent_id), np.zeros(2), None, row)
@@ -220,7 +227,7 @@ class Hunter:
         boost = u_beta if active else None
         window = p.exit_window if self.planning else p.window
         near_slot = float(np.hypot(*(state[0:2] - fc.slot(row)))) < p.final_approach
-        self.planning = not near_slot and fc.interacts(row, window)
+        self.planning = planning and not near_slot and fc.interacts(row, window)
         if self.planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
         u = encirclement_inputs(
@@ -234,7 +241,7 @@ class Hunter:
         fc = intent.forecast
         if mode in ("encircle", "beta"):
             self.path = None
-            _claim_prefix(table, world.tick, self.agent_id, intent.priority, fc.layer_cells(intent.row))
+            table.claim_prefix(world.tick, self.agent_id, intent.priority, fc.layer_cells(intent.row))
         elif mode == "plan":
             u = self._plan_and_track(world, intent, table)
             if u is None:  # walled in for now: brake and hold position; beta still guards
@@ -285,18 +292,6 @@ class Hunter:
         ref, jerk = spline_reference(waypoints, p.dt_plan, 0.0)
         u = tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha)
         return limit_input(u[None], state[None], p.v_max, p.a_max)[0]
-
-
-def _claim_prefix(table: SlotTable, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> None:
-    """Claim a predicted path; if part of it is taken, claim the longest prefix that is free."""
-    if table.claim(round_id, agent_id, priority, cells):
-        return
-    taken = table.claims(round_id)
-    for n in range(len(cells) - 1, 0, -1):
-        prefix = cells[:n]
-        if not any(planner.conflicts(prefix, c.cells) for c in taken if c.agent_id != agent_id):
-            table.claim(round_id, agent_id, priority, prefix)
-            return
 
 
 __all__ = ["Hunter", "Intent", "Forecast", "ForecastCache", "Claim"]

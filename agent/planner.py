@@ -39,6 +39,9 @@ class SlotTable(Protocol):
     def claim(self, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> bool:
         """Book the path; False if it would double-book a (layer, cell) slot or swap cells with a claim."""
 
+    def claim_prefix(self, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> int:
+        """Book the path or its longest prefix that is free (a non-planner's predicted path); no answer needed."""
+
 
 def footprint_mask(shape: tuple[int, int, int], claims: Sequence[Claim], exclude: int, radius: int) -> np.ndarray:
     """Layers x cells blocked by others' claims: each claimed cell grown by `radius` cells (Chebyshev), so two

@@ -43,5 +43,16 @@ class ReservationTable:
         self._claims[agent_id] = Claim(int(agent_id), tuple(priority), cells)
         return True
 
+    def claim_prefix(self, round_id: int, agent_id: int, priority: tuple, cells: np.ndarray) -> int:
+        """Claim a predicted path, or if part of it is taken, its longest free prefix; returns the layers booked."""
+        cells = np.asarray(cells, dtype=np.int64)
+        if self.claim(round_id, agent_id, priority, cells):
+            return len(cells)
+        taken = [c for c in self.claims(round_id) if c.agent_id != agent_id]
+        for n in range(len(cells) - 1, 0, -1):
+            if not any(conflicts(cells[:n], c.cells) for c in taken):
+                return n if self.claim(round_id, agent_id, priority, cells[:n]) else 0
+        return 0
+
     def release(self, agent_id: int) -> None:
         self._claims.pop(int(agent_id), None)

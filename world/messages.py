@@ -44,6 +44,10 @@ class WorldState:
     agent_states: np.ndarray  # (N, 6): x, y, vx, vy, ax, ay
     agent_radii: np.ndarray  # (N,)
     stale: bool = False  # the source lost track of something (mocap gap); agents hover
+    # The angle assignment's input: agent and target positions at the tick the current set of agents began.
+    basis_tick: int = 0
+    basis_agent_positions: np.ndarray | None = None  # (N, 2); None: this state's own positions
+    basis_target_position: np.ndarray | None = None  # (2,)
     _index: dict = field(default=None, compare=False, repr=False)
 
     def index_of(self, agent_id: int) -> int:
@@ -52,7 +56,14 @@ class WorldState:
             object.__setattr__(self, "_index", {int(a): i for i, a in enumerate(self.agent_ids)})
         return self._index[int(agent_id)]
 
+    def assignment_basis(self) -> tuple[np.ndarray, np.ndarray]:
+        """(agent positions (N, 2), target position (2,)) the angle assignment is computed from."""
+        if self.basis_agent_positions is None:
+            return self.agent_states[:, 0:2], self.target_position
+        return self.basis_agent_positions, self.basis_target_position
+
     def to_dict(self) -> dict:
+        positions, target = self.assignment_basis()
         return {
             "schema": SCHEMA,
             "tick": int(self.tick),
@@ -75,6 +86,7 @@ class WorldState:
                 "radius": self.agent_radii.tolist(),
             },
             "stale": bool(self.stale),
+            "basis": {"tick": int(self.basis_tick), "agent_positions": positions.tolist(), "target_position": target.tolist()},
         }
 
     def pack(self) -> bytes:
@@ -103,6 +115,9 @@ class WorldState:
                 agent_states=_array(ags["state"], (n, 6)),
                 agent_radii=_array(ags["radius"], (n,)),
                 stale=bool(d.get("stale", False)),
+                basis_tick=int(d["basis"]["tick"]),
+                basis_agent_positions=_array(d["basis"]["agent_positions"], (n, 2)),
+                basis_target_position=_array(d["basis"]["target_position"], (2,)),
             )
         except MessageError:
             raise

@@ -17,9 +17,15 @@ from world.messages import WorldState
 from world.scenario import Scenario, target_state
 
 TARGET_KEEP_OUT_MARGIN = 0.3  # m beyond the ring + agent radius that a constant-velocity target keeps from the walls
+HOVER_GAIN = 2.0  # 1/s: a drone without a hunting agent brakes to a stop (the firmware's hover), acceleration = -k v
+HOVER_MAX_ACCELERATION = 2.6  # m/s^2, about g tan(15 deg)
+LAND_AFTER = 3.0  # s a drone hovers without its agent before it lands and leaves the arena
 
 
 class Simulator:
+    """Bodies are hunting (their agent is alive) or hovering (their agent died or froze: they brake, appear to
+    the hunters as moving obstacles and land after `LAND_AFTER`). Hunting agents are the state's agents."""
+
     def __init__(self, scenario: Scenario, dt: float = DT, alpha: float = ALPHA) -> None:
         self.scenario = scenario
         self.dt = dt
@@ -30,12 +36,15 @@ class Simulator:
         self.agents[:, 0:2] = np.asarray(scenario.agents, dtype=float)
         self.agent_radii = np.full(n, scenario.agent_radius)
         self.inputs = np.zeros((n, 2))
+        self.hunting = np.ones(n, dtype=bool)
+        self.hover_since = np.zeros(n)
         self.obstacle_positions = np.array([o.position for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
         ring = scenario.ring
         self.target_keep_out = ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
         self.tick = 0
+        self._basis: tuple | None = None  # (members, tick, agent positions, target position)
 
     @property
     def time(self) -> float:
@@ -43,6 +52,11 @@ class Simulator:
 
     def state(self) -> WorldState:
         tp, tv, ta = target_state(self.scenario.target, self.time, self.scenario.arena, self.target_keep_out)
+        h = self.hunting
+        members = tuple(int(a) for a in self.agent_ids[h])
+        if self._basis is None or self._basis[0] != members:
+            self._basis = (members, self.tick, self.agents[h, 0:2].copy(), tp.copy())
+        idle = ~h
         return WorldState(
             tick=self.tick,
             time=self.time,
@@ -51,27 +65,69 @@ class Simulator:
             target_position=tp,
             target_velocity=tv,
             target_acceleration=ta,
-            obstacle_positions=self.obstacle_positions.copy(),
-            obstacle_velocities=self.obstacle_velocities.copy(),
-            obstacle_radii=self.obstacle_radii.copy(),
-            agent_ids=self.agent_ids.copy(),
-            agent_states=self.agents.copy(),
-            agent_radii=self.agent_radii.copy(),
+            obstacle_positions=np.vstack([self.obstacle_positions, self.agents[idle, 0:2]]),
+            obstacle_velocities=np.vstack([self.obstacle_velocities, self.agents[idle, 2:4]]),
+            obstacle_radii=np.concatenate([self.obstacle_radii, self.agent_radii[idle]]),
+            agent_ids=self.agent_ids[h].copy(),
+            agent_states=self.agents[h].copy(),
+            agent_radii=self.agent_radii[h].copy(),
+            basis_tick=self._basis[1],
+            basis_agent_positions=self._basis[2],
+            basis_target_position=self._basis[3],
         )
 
     def apply(self, setpoints: dict[int, Setpoint]) -> None:
-        """Take the setpoints for this tick; agents without one keep their last input."""
+        """Take the setpoints for this tick; hunting agents without one keep their last input."""
         for i, agent_id in enumerate(self.agent_ids):
             sp = setpoints.get(int(agent_id))
-            if sp is not None:
+            if sp is not None and self.hunting[i]:
                 self.inputs[i] = setpoint_to_acceleration(sp.roll, sp.pitch)
 
     def step(self, setpoints: dict[int, Setpoint]) -> WorldState:
         self.apply(setpoints)
+        idle = ~self.hunting
+        if idle.any():
+            self.inputs[idle] = _hover_input(self.agents[idle, 2:4])
         self.agents = step(self.agents, self.inputs, self.dt, self.alpha)
         self._move_obstacles()
         self.tick += 1
+        self._land()
         return self.state()
+
+    def has_agent(self, agent_id: int) -> bool:
+        return bool(np.any(self.agent_ids == agent_id))
+
+    def is_hunting(self, agent_id: int) -> bool:
+        return bool(np.any(self.hunting[self.agent_ids == agent_id]))
+
+    def set_hunting(self, agent_id: int, hunting: bool) -> None:
+        """An agent died or froze (False: its drone hovers, then lands) or came back (True)."""
+        i = np.flatnonzero(self.agent_ids == agent_id)
+        if len(i) and self.hunting[i[0]] != hunting:
+            self.hunting[i[0]] = hunting
+            self.hover_since[i[0]] = self.time
+            if hunting:
+                self.inputs[i[0]] = 0.0
+
+    def add_agent(self, agent_id: int, position) -> None:
+        """A new drone takes off at `position` (at rest) and hunts."""
+        if self.has_agent(agent_id):
+            self.set_hunting(agent_id, True)
+            return
+        order = np.searchsorted(self.agent_ids, agent_id)
+        row = np.zeros(6)
+        row[0:2] = position
+        self.agent_ids = np.insert(self.agent_ids, order, agent_id)
+        self.agents = np.insert(self.agents, order, row, axis=0)
+        self.agent_radii = np.insert(self.agent_radii, order, self.scenario.agent_radius)
+        self.inputs = np.insert(self.inputs, order, np.zeros(2), axis=0)
+        self.hunting = np.insert(self.hunting, order, True)
+        self.hover_since = np.insert(self.hover_since, order, 0.0)
+
+    def _land(self) -> None:
+        gone = ~self.hunting & (self.time - self.hover_since >= LAND_AFTER - 1e-9)
+        for agent_id in self.agent_ids[gone]:
+            self.remove_agent(int(agent_id))
 
     def _move_obstacles(self) -> None:
         if not len(self.obstacle_radii):
@@ -91,3 +147,10 @@ class Simulator:
         keep = self.agent_ids != agent_id
         self.agent_ids, self.agents = self.agent_ids[keep], self.agents[keep]
         self.agent_radii, self.inputs = self.agent_radii[keep], self.inputs[keep]
+        self.hunting, self.hover_since = self.hunting[keep], self.hover_since[keep]
+
+
+def _hover_input(velocities: np.ndarray) -> np.ndarray:
+    u = -HOVER_GAIN * velocities
+    norm = np.linalg.norm(u, axis=1, keepdims=True)
+    return u * np.minimum(1.0, HOVER_MAX_ACCELERATION / np.maximum(norm, 1e-12))
