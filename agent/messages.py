@@ -69,3 +69,54 @@ class Setpoint:
         if any(v != v or v in (float("inf"), float("-inf")) for v in values):
             raise MessageError("bad setpoint: non-finite number")
         return sp
+
+
+CLAIM_SCHEMA = "hunt.claim/1"
+CLAIM_OPS = ("turn", "claim", "prefix", "done")
+
+
+@dataclass(frozen=True)
+class ClaimOp:
+    """An agent's message to the coordinator in planning round `round` (= the world tick).
+
+    Every agent sends, per round, `prefix` (its predicted path, booked as far as it is free; non-planners) or
+    `turn` (a query, answered with the round's claims when every better-ranked agent is done), then any `claim`
+    queries (book a planned path, answered ok or refused) and `done`. `members` are the hunting agents of that
+    tick, so the coordinator knows whom to wait for. `cells` (T + 1, 2) are grid cells at planner layers 0..T.
+    """
+
+    op: str
+    round: int
+    agent_id: int
+    priority: tuple[int, int]
+    members: tuple[int, ...] = ()
+    cells: tuple = ()
+
+    def pack(self) -> bytes:
+        return msgpack.packb(
+            {
+                "schema": CLAIM_SCHEMA, "op": self.op, "round": self.round, "id": self.agent_id,
+                "priority": list(self.priority), "members": list(self.members),
+                "cells": [list(map(int, c)) for c in self.cells],
+            },
+            use_bin_type=True,
+        )
+
+    @staticmethod
+    def unpack(data: bytes) -> "ClaimOp":
+        try:
+            d = msgpack.unpackb(data, raw=False)
+            if not isinstance(d, dict) or d.get("schema") != CLAIM_SCHEMA:
+                raise MessageError("not a claim message")
+            op = ClaimOp(
+                op=str(d["op"]), round=int(d["round"]), agent_id=int(d["id"]),
+                priority=tuple(int(x) for x in d["priority"]), members=tuple(int(x) for x in d["members"]),
+                cells=tuple(tuple(int(x) for x in c) for c in d["cells"]),
+            )
+        except MessageError:
+            raise
+        except Exception as exc:
+            raise MessageError(f"bad claim message: {type(exc).__name__}: {exc}") from None
+        if op.op not in CLAIM_OPS or len(op.priority) != 2 or any(len(c) != 2 for c in op.cells):
+            raise MessageError("bad claim message: unknown op or malformed priority / cells")
+        return op

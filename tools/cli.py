@@ -38,6 +38,20 @@ def _param(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
+def _param_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+        help="override an agent parameter (see docs/gains.md), e.g. k_s=0; repeatable",
+    )
+
+
+def _process_args(p: argparse.ArgumentParser) -> None:
+    from tools.net import add_zenoh_args
+
+    add_zenoh_args(p)
+    p.add_argument("-v", "--verbose", action="store_true", help="log what happens (membership, faults)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hunt", description="Cooperative hunting with MPC for Crazyflie swarms.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -50,10 +64,42 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true", help="print the result as one JSON line (the last line)")
     sim.add_argument("--plot", metavar="OUT.png", help="draw the arena and the trajectories")
     sim.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
-    sim.add_argument(
-        "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-        help="override an agent parameter (see docs/gains.md), e.g. k_s=0; repeatable",
-    )
+    _param_arg(sim)
+    clock = sim.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="distributed: the world waits for every setpoint (equals --inprocess)")
+    clock.add_argument("--realtime", action="store_true", help="distributed: the world ticks on the wall clock (the default)")
+    sim.add_argument("--inject", action="append", default=[], metavar="FAULT",
+                     help="distributed: a fault, e.g. kill:agent:2@5s, stop:agent:1@4s+2s, kill:coordinator@6s; repeatable")
+    _process_args(sim)
+
+    world = sub.add_parser("world", help="the world process: simulated source, clock, scoring")
+    world.add_argument("--source", choices=("sim",), default="sim", help="where the world state comes from")
+    _scenario_args(world)
+    world.add_argument("--scenario-file", metavar="F", help="TOML scenario (overrides the generator flags)")
+    world.add_argument("--lockstep", action="store_true", help="advance only when every hunting agent answered")
+    world.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
+    world.add_argument("--time-limit", type=float, default=None, metavar="SECONDS", help="override the scenario's limit")
+    world.add_argument("--dt", type=float, default=0.1, metavar="SECONDS", help="control period (default 0.1)")
+    world.add_argument("--alpha", type=float, default=5.5759, help="drone model constant (default 5.5759)")
+    world.add_argument("--wait-agents", type=int, default=None, metavar="N", help="agents to wait for before tick 0 (default: the scenario's)")
+    world.add_argument("--wait-coordinator", action="store_true", help="also wait for a coordinator before tick 0")
+    world.add_argument("--start-timeout", type=float, default=30.0, metavar="SECONDS")
+    _process_args(world)
+
+    coord = sub.add_parser("coordinator", help="the reservation table behind a Zenoh queryable")
+    coord.add_argument("--lockstep", action="store_true", help="wait for every member's claims (no deadlines)")
+    coord.add_argument("--silent-after", type=float, default=40.0, metavar="MS", help="realtime: skip a member silent this long in a round")
+    coord.add_argument("--turn-timeout", type=float, default=40.0, metavar="MS", help="realtime: skip a member holding its turn this long")
+    coord.add_argument("--lease", type=float, default=2.0, metavar="SECONDS", help="clear the table after this long without claims")
+    _process_args(coord)
+
+    agent = sub.add_parser("agent", help="one agent: encirclement, beta, planning, setpoints")
+    agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
+    agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
+    agent.add_argument("--stale-after", type=float, default=0.5, metavar="SECONDS", help="hover when no world state for this long")
+    agent.add_argument("--query-timeout", type=float, default=None, metavar="MS", help="give up on the coordinator after (default 60, lockstep 10000)")
+    _param_arg(agent)
+    _process_args(agent)
 
     scen = sub.add_parser("scenario", help="write a generated scenario as TOML")
     _scenario_args(scen)
@@ -69,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sim(args, parser)
         if args.command == "scenario":
             return cmd_scenario(args)
+        if args.command in ("world", "coordinator", "agent"):
+            return cmd_process(args)
     except ScenarioError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -104,9 +152,70 @@ def params_from(args):
         raise ScenarioError(f"--param: bad value: {exc}") from None
 
 
+def cmd_process(args) -> int:
+    from tools.net import NetError, setup_logging
+
+    setup_logging(args.command, args.verbose)
+    try:
+        if args.command == "world":
+            from world.process import run
+
+            return run(args, load_scenario(args))
+        if args.command == "coordinator":
+            from coordinator.service import run
+
+            return run(args)
+        from agent.process import run
+
+        if args.query_timeout is None:
+            args.query_timeout = 10000.0 if args.lockstep else 60.0
+        return run(args, params_from(args))
+    except NetError as exc:
+        print(f"hunt {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def cmd_distributed(args) -> int:
+    from tools import faults, launcher
+    from tools.net import NetError, setup_logging
+
+    setup_logging("sim", args.verbose)
+    if args.method != "mpc":
+        print("hunt: error: the distributed runtime runs --method mpc only", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        schedule = [faults.parse(f) for f in args.inject]
+    except faults.FaultError as exc:
+        print(f"hunt: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.plot:
+        print("hunt: error: --plot needs --inprocess (record the swarm and plot the recording instead)", file=sys.stderr)
+        return EXIT_USAGE
+    scenario = load_scenario(args)
+    params = params_from(args)
+    params_argv = [x for name, value in args.param for x in ("--param", f"{name}={value}")]
+    try:
+        summary = launcher.run(args, scenario, params, params_argv, schedule)
+    except NetError as exc:
+        print(f"hunt: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if summary is None:
+        print("hunt: error: the world ended without a summary (killed, or did not start)", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(summary, separators=(",", ":")))
+    else:
+        lat = summary["latency_ms"]
+        print(describe(summary) + f"\n{summary['clock']}: latency p50 {lat['p50']} ms, p99 {lat['p99']} ms, "
+              f"{summary['deadline_misses']} deadline misses; injected {[f['fault'] for f in summary['injected']]}")
+    return 0
+
+
 def cmd_sim(args, parser) -> int:
     if not args.inprocess:
-        print("hunt: error: the distributed launcher is not there yet; run with --inprocess", file=sys.stderr)
+        return cmd_distributed(args)
+    if args.lockstep or args.realtime or args.inject:
+        print("hunt: error: --lockstep, --realtime and --inject are for the distributed runtime (drop --inprocess)", file=sys.stderr)
         return EXIT_USAGE
     if args.method == "orca":
         print("hunt: error: --method orca is not there yet (the benchmark issue adds it)", file=sys.stderr)

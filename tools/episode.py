@@ -12,7 +12,7 @@ from agent.hunter import ForecastCache, Hunter
 from agent.params import Params
 from coordinator.table import ReservationTable
 from world.scenario import Scenario
-from world.scoring import Scorer
+from world.referee import Referee
 from world.sim import Simulator
 
 
@@ -43,47 +43,22 @@ class Episode:
 
 def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None) -> Episode:
     """Run until capture (plus `hold` seconds, to see the ring kept) or the time limit."""
-    limit = scenario.time_limit if time_limit is None else time_limit
     sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
-    scorer = Scorer()
+    referee = Referee(scenario, "mpc", hold, time_limit)
     trace = Trace()
     cache = ForecastCache()
     table = ReservationTable()
     world = sim.state()
     hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
-    scorer.update(world)
-    mode_ticks: dict[str, int] = {}
-    held_ticks = held_in_ring = 0
+    referee.start(world)
     started = wallclock.perf_counter()
-    while world.time < limit - 1e-9:
+    while not referee.over:
         intents = [(h, h.prepare(world)) for h in hunters]
         intents.sort(key=lambda hi: hi[1].priority)
-        setpoints = {}
-        for h, intent in intents:
-            sp = h.act(world, intent, table)
-            setpoints[h.agent_id] = sp
-            mode_ticks[sp.mode] = mode_ticks.get(sp.mode, 0) + 1
+        setpoints = {h.agent_id: h.act(world, intent, table) for h, intent in intents}
+        referee.answered(setpoints)
         trace.add(world, [setpoints[h.agent_id].mode for h in hunters])
         world = sim.step(setpoints)
-        scorer.update(world)
-        if scorer.capture_time is not None:
-            if world.time - scorer.capture_time >= hold - 1e-9:
-                break
-            held_ticks += 1
-            held_in_ring += scorer.in_ring_now
+        referee.update(world)
     trace.add(world, trace.modes[-1] if trace.modes else [])
-    summary = scorer.summary()
-    total = max(sum(mode_ticks.values()), 1)
-    summary.update(
-        agents=len(scenario.agents),
-        obstacles=len(scenario.obstacles),
-        method="mpc",
-        seed=scenario.seed,
-        scenario=scenario.name,
-        sim_time=round(world.time, 6),
-        mode_share={m: round(c / total, 4) for m, c in sorted(mode_ticks.items())},
-        wall_time=round(wallclock.perf_counter() - started, 3),
-    )
-    if hold > 0:
-        summary["held_in_ring"] = round(held_in_ring / held_ticks, 4) if held_ticks else None
-    return Episode(summary, trace, scenario)
+    return Episode(referee.summary(wallclock.perf_counter() - started), trace, scenario)

@@ -83,9 +83,10 @@ class Simulator:
             if sp is not None and self.hunting[i]:
                 self.inputs[i] = setpoint_to_acceleration(sp.roll, sp.pitch)
 
-    def step(self, setpoints: dict[int, Setpoint]) -> WorldState:
+    def step(self, setpoints: dict[int, Setpoint], hover: frozenset = frozenset()) -> WorldState:
+        """Integrate one tick; agents in `hover` (their setpoints stopped) brake like agentless drones."""
         self.apply(setpoints)
-        idle = ~self.hunting
+        idle = ~self.hunting | np.isin(self.agent_ids, list(hover))
         if idle.any():
             self.inputs[idle] = _hover_input(self.agents[idle, 2:4])
         self.agents = step(self.agents, self.inputs, self.dt, self.alpha)
@@ -154,3 +155,21 @@ def _hover_input(velocities: np.ndarray) -> np.ndarray:
     u = -HOVER_GAIN * velocities
     norm = np.linalg.norm(u, axis=1, keepdims=True)
     return u * np.minimum(1.0, HOVER_MAX_ACCELERATION / np.maximum(norm, 1e-12))
+
+
+def spawn_point(scenario: Scenario, world: WorldState, clearance: float = 0.6, step_m: float = 0.5) -> np.ndarray:
+    """Where a drone that joins mid-hunt takes off: the first point of a fixed scan (rows from the lower-left
+    corner) that keeps `clearance` from obstacles, agents and walls and stays off the capture ring."""
+    width, height = scenario.arena
+    keep_target = scenario.ring.radius + scenario.ring.eps_r + scenario.agent_radius + clearance
+    centres = np.vstack([world.obstacle_positions, world.agent_states[:, 0:2]])
+    radii = np.concatenate([world.obstacle_radii, world.agent_radii])
+    for y in np.arange(step_m, height - step_m / 2, step_m):
+        for x in np.arange(step_m, width - step_m / 2, step_m):
+            p = np.array([x, y])
+            if np.linalg.norm(p - world.target_position) < keep_target:
+                continue
+            if len(radii) and np.any(np.linalg.norm(centres - p, axis=1) - radii < scenario.agent_radius + clearance):
+                continue
+            return p
+    return np.array([width / 2, height / 2])

@@ -1,0 +1,52 @@
+"""What the coordinator answers (it owns this schema): a grant of the turn with the round's claims, or the
+answer to a claim. On the wire a msgpack map; see docs/protocol.md."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import msgpack
+import numpy as np
+
+from agent.planner import Claim
+
+SCHEMA = "hunt.grant/1"
+
+
+class MessageError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Grant:
+    round: int
+    ok: bool  # turn granted / claim booked; False: refused (stale round, not a member, coordinator gave up)
+    claims: tuple[Claim, ...] = ()  # with a turn: every claim of the round so far (all better-ranked agents)
+
+    def pack(self) -> bytes:
+        return msgpack.packb(
+            {
+                "schema": SCHEMA, "round": int(self.round), "ok": bool(self.ok),
+                "claims": [
+                    {"id": c.agent_id, "priority": list(c.priority), "cells": np.asarray(c.cells).tolist()}
+                    for c in self.claims
+                ],
+            },
+            use_bin_type=True,
+        )
+
+    @staticmethod
+    def unpack(data: bytes) -> "Grant":
+        try:
+            d = msgpack.unpackb(data, raw=False)
+            if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+                raise MessageError("not a grant")
+            claims = tuple(
+                Claim(int(c["id"]), tuple(int(x) for x in c["priority"]), np.asarray(c["cells"], dtype=np.int64).reshape(-1, 2))
+                for c in d["claims"]
+            )
+            return Grant(int(d["round"]), bool(d["ok"]), claims)
+        except MessageError:
+            raise
+        except Exception as exc:
+            raise MessageError(f"bad grant: {type(exc).__name__}: {exc}") from None

@@ -1,0 +1,191 @@
+"""`hunt sim` without `--inprocess`: the swarm as separate processes.
+
+Starts an embedded Zenoh router on a unix socket of its own (unless `--connect` names one), then the
+coordinator, N agents and the world, each as the command `hunt coordinator|agent|world ...`; follows the
+episode time to fire the `--inject` faults; waits for the world's summary; stops every child (SIGTERM, then
+SIGKILL after a grace period), also on Ctrl-C, and closes its sessions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+from tools.faults import Fault
+from tools.net import Keys, Stopper, open_session
+from world import scenario as sc
+from world.messages import MessageError, WorldState
+
+log = logging.getLogger("hunt")
+GRACE = 3.0  # s a child gets to exit after SIGTERM
+
+
+def hunt_command() -> list[str]:
+    script = os.path.join(os.path.dirname(sys.executable), "hunt")
+    return [script] if os.path.exists(script) else [sys.executable, "-m", "tools.cli"]
+
+
+class Swarm:
+    def __init__(self, args, scenario, params_argv: list[str]) -> None:
+        self.args = args
+        self.scenario = scenario
+        self.params_argv = params_argv
+        self.tmp = tempfile.mkdtemp(prefix="hunt-")
+        self.children: dict[str, subprocess.Popen] = {}
+        self.router = None
+        self.session = None
+        self.injected: list[dict] = []
+        self.world_time = 0.0
+        self._time_changed = threading.Condition()
+
+    def zenoh_flags(self) -> list[str]:
+        a = self.args
+        if a.connect:
+            endpoints = list(a.connect)
+        else:
+            endpoints = a.listen or [f"unixsock-stream/{self.tmp}/router.sock"]
+        flags = ["--mode", "client"]
+        for e in endpoints:
+            flags += ["--connect", e]
+        if a.config:
+            flags += ["--config", a.config]
+        return flags + ["--no-multicast-scouting", "--prefix", a.prefix]
+
+    def start_router(self) -> None:
+        a = self.args
+        if not a.connect:
+            listen = a.listen or [f"unixsock-stream/{self.tmp}/router.sock"]
+            self.router = open_session(a, mode="router", listen=listen)
+            self.session = self.router
+        else:
+            self.session = open_session(a, mode="client", listen=[])
+
+    def spawn(self, role: str, extra: list[str]) -> None:
+        cmd = hunt_command() + [role.split(":")[0]] + extra + self.zenoh_flags()
+        if self.args.verbose:
+            cmd.append("--verbose")
+        out = subprocess.PIPE if role == "world" else subprocess.DEVNULL
+        self.children[role] = subprocess.Popen(cmd, stdout=out, stdin=subprocess.DEVNULL, text=True)
+
+    def agent_flags(self, agent_id: int) -> list[str]:
+        a = self.args
+        clock = ["--lockstep"] if a.lockstep else []
+        return ["--id", str(agent_id)] + clock + self.params_argv
+
+    def start(self) -> None:
+        a = self.args
+        self.start_router()
+        self.scenario_file = os.path.join(self.tmp, "scenario.toml")
+        sc.save(self.scenario, self.scenario_file)
+        clock = ["--lockstep"] if a.lockstep else []
+        self.spawn("coordinator", clock)
+        for i in range(len(self.scenario.agents)):
+            self.spawn(f"agent:{i}", self.agent_flags(i))
+        self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
+                             "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
+        self._sub = self.session.declare_subscriber(Keys(a.prefix).world_state, self._on_world)
+
+    def _on_world(self, sample) -> None:
+        try:
+            w = WorldState.unpack(sample.payload.to_bytes())
+        except MessageError:
+            return
+        with self._time_changed:
+            self.world_time = w.time
+            self._time_changed.notify_all()
+
+    def run_faults(self, faults: list[Fault], stopper: Stopper) -> None:
+        for f in sorted(faults, key=lambda f: f.at):
+            with self._time_changed:
+                while self.world_time < f.at - 1e-9 and not stopper.stopped and self.world_alive():
+                    self._time_changed.wait(0.1)
+            if stopper.stopped or not self.world_alive():
+                return
+            self.inject(f)
+
+    def world_alive(self) -> bool:
+        w = self.children.get("world")
+        return w is not None and w.poll() is None
+
+    def inject(self, f: Fault) -> None:
+        name = f.role if f.agent_id is None else f"agent:{f.agent_id}"
+        child = self.children.get(name)
+        record = {"fault": f.text, "time": round(self.world_time, 3)}
+        if f.action == "start":
+            if child is not None and child.poll() is None:
+                record["skipped"] = "already running"
+            else:
+                self.spawn(name, self.agent_flags(f.agent_id) if f.role == "agent" else (["--lockstep"] if self.args.lockstep else []))
+        elif child is None or child.poll() is not None:
+            record["skipped"] = "not running"
+        elif f.action == "kill":
+            child.kill()
+        elif f.action == "term":
+            child.terminate()
+        elif f.action == "stop":
+            child.send_signal(signal.SIGSTOP)
+            threading.Timer(f.duration, lambda: child.poll() is None and child.send_signal(signal.SIGCONT)).start()
+        self.injected.append(record)
+        log.info("injected %s at %.2f s", f.text, self.world_time)
+
+    def wait_summary(self, stopper: Stopper, timeout: float) -> dict | None:
+        world = self.children["world"]
+        deadline = time.monotonic() + timeout
+        while not stopper.stopped and world.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if world.poll() is None:
+            return None
+        out = world.stdout.read() if world.stdout else ""
+        for line in reversed(out.strip().splitlines()):
+            if line.startswith("{"):
+                return json.loads(line)
+        if out.strip():
+            print(out.strip(), file=sys.stderr)
+        return None
+
+    def stop(self) -> None:
+        for child in self.children.values():
+            if child.poll() is None:
+                try:
+                    child.send_signal(signal.SIGCONT)
+                    child.terminate()
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + GRACE
+        for child in self.children.values():
+            try:
+                child.wait(max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+        if getattr(self, "_sub", None) is not None:
+            self._sub.undeclare()
+        if self.session is not None:
+            self.session.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> dict | None:
+    stopper = Stopper()
+    swarm = Swarm(args, scenario, params_argv)
+    swarm.dt, swarm.alpha = params.dt, params.alpha
+    try:
+        swarm.start()
+        fault_thread = threading.Thread(target=swarm.run_faults, args=(faults, stopper), daemon=True)
+        fault_thread.start()
+        limit = scenario.time_limit + args.hold
+        summary = swarm.wait_summary(stopper, timeout=(limit * 20 if args.lockstep else limit * 2) + 60)
+        if summary is not None:
+            summary["injected"] = swarm.injected
+            summary["processes"] = len(swarm.children)
+        return summary
+    finally:
+        swarm.stop()

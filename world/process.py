@@ -1,0 +1,202 @@
+"""`hunt world --source sim`: the world as a process. It owns the clock, publishes the world state on
+`<prefix>/world/state`, integrates the setpoints it receives on `<prefix>/agent/*/setpoint`, follows who is
+alive on `<prefix>/alive/agent/*`, scores the episode and at its end publishes and prints the summary.
+
+Clocks: lockstep (the next tick only when every hunting agent answered this one; the result equals the
+in-process loop) or realtime (ticks on the wall clock; a missing setpoint is a deadline miss and the agent's
+last one is held, for at most `hold_silent` s, after which its drone brakes to a hover).
+Membership: an agent whose liveliness token goes stops hunting (its drone hovers, is an obstacle to the others
+and lands after a while); when it comes back it hunts again; an unknown agent id that appears gets a drone at
+`spawn_point`.
+
+The source is `world.sim.Simulator`; a motion-capture source offers the same members
+(`state`, `step`, `set_hunting`, `add_agent`, `has_agent`, `is_hunting`, `time`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+
+import msgpack
+import numpy as np
+
+from agent.messages import MessageError, Setpoint
+from tools.net import DropCounter, Keys, Stopper, open_session
+from world.referee import Referee
+from world.scenario import Scenario
+from world.sim import Simulator, spawn_point
+
+log = logging.getLogger("hunt")
+SUMMARY_SCHEMA = "hunt.summary/1"
+
+
+class WorldProcess:
+    def __init__(self, session, keys: Keys, scenario: Scenario, source, lockstep: bool, hold: float,
+                 time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0) -> None:
+        self.session, self.keys, self.scenario, self.source = session, keys, scenario, source
+        self.lockstep, self.hold_silent, self.answer_timeout = lockstep, hold_silent, answer_timeout
+        self.dt = source.dt
+        self.referee = Referee(scenario, "mpc", hold, time_limit)
+        self.drops = DropCounter()
+        self.events: queue.Queue = queue.Queue()
+        self.alive: set[int] = set()
+        self._lock = threading.Condition()
+        self._tick = -1
+        self._published_at = 0.0
+        self._answers: dict[int, Setpoint] = {}
+        self._latency: list[float] = []
+        self.last_answer: dict[int, float] = {}
+        self.deadline_misses = 0
+        self.late = 0
+        self.membership: list[dict] = []
+        self._pub = session.declare_publisher(keys.world_state)
+        self._entities = [
+            self._pub,
+            session.declare_subscriber(keys.setpoints, self._on_setpoint),
+            session.liveliness().declare_subscriber(keys.alive_agents, self._on_alive, history=True),
+            session.liveliness().declare_token(keys.alive_world),
+        ]
+
+    def _on_alive(self, sample) -> None:
+        agent = Keys.last_int(sample.key_expr)
+        if agent is None:
+            self.drops.drop(str(sample.key_expr), "not an agent id")
+            return
+        gone = str(sample.kind).endswith("DELETE")
+        with self._lock:
+            (self.alive.discard if gone else self.alive.add)(agent)
+            self._lock.notify_all()
+        self.events.put((agent, not gone))
+
+    def _on_setpoint(self, sample) -> None:
+        now = time.monotonic()
+        key = str(sample.key_expr)
+        try:
+            sp = Setpoint.unpack(sample.payload.to_bytes())
+            if Keys.last_int(key) != sp.agent_id:
+                raise MessageError(f"setpoint of agent {sp.agent_id} on another agent's key")
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
+            return
+        with self._lock:
+            if sp.tick == self._tick and sp.agent_id not in self._answers:
+                self._answers[sp.agent_id] = sp
+                self._latency.append(now - self._published_at)
+                self.last_answer[sp.agent_id] = now
+                self._lock.notify_all()
+            elif sp.tick < self._tick:
+                self.late += 1
+
+    def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
+        deadline = time.monotonic() + timeout
+        for key in extra_tokens:
+            while not stopper.stopped and time.monotonic() < deadline:
+                if any(True for _ in self.session.liveliness().get(key, timeout=0.5)):
+                    break
+            else:
+                return False
+        with self._lock:
+            return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= self.alive, timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
+
+    def _membership(self, world_time: float) -> None:
+        src = self.source
+        while True:
+            try:
+                agent, up = self.events.get_nowait()
+            except queue.Empty:
+                return
+            if up and not src.has_agent(agent):
+                p = spawn_point(self.scenario, src.state())
+                src.add_agent(agent, p)
+                self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "joined", "at": [round(float(x), 3) for x in p]})
+                log.info("agent %d joined at (%.2f, %.2f)", agent, *p)
+            elif src.has_agent(agent) and src.is_hunting(agent) != up:
+                src.set_hunting(agent, up)
+                self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "back" if up else "left"})
+                log.info("agent %d %s", agent, "is back" if up else "left: its drone hovers")
+
+    def run(self, stopper: Stopper) -> dict:
+        src = self.source
+        world = src.state()
+        self.referee.start(world)
+        started = time.monotonic()
+        t0 = started
+        while not self.referee.over and not stopper.stopped:
+            self._membership(world.time)
+            world = src.state()
+            hunting = set(int(a) for a in world.agent_ids)
+            with self._lock:
+                self._tick, self._answers = world.tick, {}
+                self._published_at = time.monotonic()
+            self._pub.put(world.pack())
+            if self.lockstep:
+                with self._lock:
+                    ok = self._lock.wait_for(
+                        lambda: stopper.stopped or hunting & self.alive <= set(self._answers), timeout=self.answer_timeout
+                    )
+                    answers = dict(self._answers)
+                if not ok:
+                    log.warning("tick %d: no setpoint from agents %s in %.0f s", world.tick, sorted(hunting - set(answers)), self.answer_timeout)
+            else:
+                due = t0 + (world.tick + 1) * self.dt
+                stopper.wait(max(0.0, due - time.monotonic()))
+                with self._lock:
+                    answers = dict(self._answers)
+            missing = hunting - set(answers)
+            self.deadline_misses += len(missing)
+            now = time.monotonic()
+            silent = frozenset(a for a in missing if now - self.last_answer.get(a, started) > self.hold_silent)
+            self.referee.answered(answers)
+            world = src.step(answers, silent)
+            self.referee.update(world)
+        summary = self.referee.summary(time.monotonic() - started)
+        lat = np.asarray(self._latency) * 1e3
+        summary.update(
+            clock="lockstep" if self.lockstep else "realtime",
+            latency_ms={"p50": _pct(lat, 50), "p99": _pct(lat, 99), "max": _pct(lat, 100), "n": int(len(lat))},
+            deadline_misses=self.deadline_misses,
+            late_setpoints=self.late,
+            dropped_messages=self.drops.count,
+            membership=self.membership,
+            interrupted=bool(stopper.stopped),
+        )
+        self.session.put(self.keys.world_summary, msgpack.packb({"schema": SUMMARY_SCHEMA, **summary}, use_bin_type=True))
+        return summary
+
+    def close(self) -> None:
+        for e in self._entities:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+
+
+def _pct(values: np.ndarray, q: float) -> float | None:
+    return round(float(np.percentile(values, q)), 3) if len(values) else None
+
+
+def run(args, scenario: Scenario) -> int:
+    stopper = Stopper()
+    session = open_session(args)
+    try:
+        source = Simulator(scenario, dt=args.dt, alpha=args.alpha)
+        proc = WorldProcess(session, Keys(args.prefix), scenario, source, args.lockstep, args.hold, args.time_limit)
+        try:
+            ids = range(len(scenario.agents)) if args.wait_agents is None else range(args.wait_agents)
+            extra = [Keys(args.prefix).alive_coordinator] if args.wait_coordinator else []
+            if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
+                if stopper.stopped:
+                    return 130
+                print(f"hunt world: error: agents {sorted(set(ids) - proc.alive)} (or the coordinator) did not show up in {args.start_timeout:.0f} s", flush=True)
+                return 1
+            summary = proc.run(stopper)
+            print(json.dumps(summary, separators=(",", ":")), flush=True)
+        finally:
+            proc.close()
+    finally:
+        session.close()
+    return 0
