@@ -89,11 +89,20 @@ def joint_system(n: int, weights: EncirclementWeights, dt: float = DT, alpha: fl
 def joint_encirclement_gain(
     n: int, weights: EncirclementWeights = EncirclementWeights(), dt: float = DT, alpha: float = ALPHA
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(K_self, K_other), each 2x6. With k_s = 0 K_other is zero and K_self the single-agent gain."""
+    """(K_self, K_other), each 2x6. With k_s = 0 K_other is zero and K_self the single-agent gain.
+
+    The joint problem is the same for every permutation of the agents, so it splits exactly into two 6-state
+    problems: the swarm's mean error (C_s is 0 on it) and the N - 1 differences (C_s is k_s there). Then
+    K = K_mean (1 1^T / N) + K_diff (I - 1 1^T / N), block by block; `joint_system` + `dlqr` is the full
+    6N-state transcription a test pins this to (it takes seconds at N = 20, this takes a millisecond)."""
     if n == 1 or weights.k_s == 0.0:
         return encirclement_gain(weights, dt, alpha), np.zeros((2, 6))
-    k, _ = dlqr(*joint_system(n, weights, dt, alpha))
-    k_self, k_other = k[0:2, 0:6].copy(), k[0:2, 6:12].copy()
+    fx, fu = discrete_model(dt, alpha)
+    k_mean, _ = dlqr(fx, fu, weights.c_e(), weights.c_u())
+    q_diff = weights.c_e().copy()
+    q_diff[0, 0] += weights.k_s
+    k_diff, _ = dlqr(fx, fu, q_diff, weights.c_u())
+    k_self, k_other = k_mean / n + k_diff * (1 - 1 / n), (k_mean - k_diff) / n
     k_self.setflags(write=False)
     k_other.setflags(write=False)
     return k_self, k_other

@@ -107,10 +107,14 @@ class AgentProcess:
         self._new = threading.Condition()
         self.coordinator_alive = False
         self.hovers = 0
+        self.episode_over = False  # the world said the episode ended: hover quietly
+        self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
+        self._received_at = 0.0
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._entities = [
             self._pub,
             session.declare_subscriber(keys.world_state, self._on_world),
+            session.declare_subscriber(keys.world_summary, self._on_summary),
             session.liveliness().declare_subscriber(keys.alive_coordinator, self._on_coordinator, history=True),
             session.liveliness().declare_token(keys.alive_agent(agent_id)),
         ]
@@ -124,7 +128,11 @@ class AgentProcess:
         with self._new:
             if self._latest is None or w.tick > self._latest.tick or w.tick == 0:
                 self._latest = w
+                self._received_at = time.perf_counter()
                 self._new.notify()
+
+    def _on_summary(self, sample) -> None:
+        self.episode_over = True
 
     def _on_coordinator(self, sample) -> None:
         self.coordinator_alive = not str(sample.kind).endswith("DELETE")
@@ -142,10 +150,13 @@ class AgentProcess:
                 last_seen = now
                 done_tick = world.tick
                 if world.tick == 0:
+                    self.episode_over = False
                     self.hunter = Hunter(self.agent_id, self.params)  # a new episode
+                woke = time.perf_counter()
                 self.answer(world)
+                self.timing.append((woke - self._received_at, time.perf_counter() - woke))
             elif world is not None and now - last_seen > self.stale_after and now - last_hover >= self.params.dt:
-                if self.hovers == 0:
+                if self.hovers == 0 and not self.episode_over:
                     log.warning("no world state for %.1f s: hovering", now - last_seen)
                 self.hovers += 1
                 last_hover = now
@@ -172,7 +183,14 @@ class AgentProcess:
             sp = self.hunter.act(world, intent, NoTable())
             self._pub.put(sp.pack())
 
+    def report(self) -> None:
+        if self.timing:
+            t = np.asarray(self.timing) * 1e3
+            log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms, %d messages dropped",
+                     self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]), self.drops.count)
+
     def close(self) -> None:
+        self.report()
         for e in self._entities:
             try:
                 e.undeclare()
@@ -180,8 +198,35 @@ class AgentProcess:
                 pass
 
 
+def warm_up(agent_id: int, params: Params) -> None:
+    """Run the core once on a made-up arena (gains, imports, caches), so the first real tick is on time."""
+    from coordinator.table import ReservationTable
+    from world.messages import Ring
+
+    n = 5
+    angles = 2 * np.pi * np.arange(n) / n
+    states = np.zeros((n, 6))
+    states[:, 0:2] = np.c_[5 + 3 * np.cos(angles), 5 + 3 * np.sin(angles)]
+    world = WorldState(
+        tick=0, time=0.0, arena=(10.0, 10.0), ring=Ring(), target_position=np.array([5.0, 5.0]),
+        target_velocity=np.zeros(2), target_acceleration=np.zeros(2),
+        obstacle_positions=np.array([[6.5, 5.0], [3.5, 5.2]]), obstacle_velocities=np.zeros((2, 2)),
+        obstacle_radii=np.array([0.4, 0.4]), agent_ids=np.arange(n), agent_states=states, agent_radii=np.full(n, 0.2),
+    )
+    hunter = Hunter(0, params)
+    hunter.planning = True
+    for _ in range(2):
+        hunter.step(world, ReservationTable())
+    from agent.encircle import EncirclementLaw
+
+    for k in range(1, 13):
+        for dt in (params.dt, params.dt_plan):
+            EncirclementLaw.build(k, params.weights, dt, params.alpha, params.v_max, params.a_max)
+
+
 def run(args, params: Params) -> int:
     stopper = Stopper()
+    warm_up(args.id, params)
     session = open_session(args)
     try:
         proc = AgentProcess(session, Keys(args.prefix), args.id, params, args.stale_after, args.query_timeout / 1e3)

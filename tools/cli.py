@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
     agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
     agent.add_argument("--stale-after", type=float, default=0.5, metavar="SECONDS", help="hover when no world state for this long")
-    agent.add_argument("--query-timeout", type=float, default=None, metavar="MS", help="give up on the coordinator after (default 60, lockstep 10000)")
+    agent.add_argument("--query-timeout", type=float, default=None, metavar="MS", help="give up on the coordinator after (default 80, lockstep 10000)")
     _param_arg(agent)
     _process_args(agent)
 
@@ -168,7 +168,7 @@ def cmd_process(args) -> int:
         from agent.process import run
 
         if args.query_timeout is None:
-            args.query_timeout = 10000.0 if args.lockstep else 60.0
+            args.query_timeout = 10000.0 if args.lockstep else 80.0
         return run(args, params_from(args))
     except NetError as exc:
         print(f"hunt {args.command}: error: {exc}", file=sys.stderr)

@@ -26,6 +26,7 @@ from world.messages import MessageError, WorldState
 
 log = logging.getLogger("hunt")
 GRACE = 3.0  # s a child gets to exit after SIGTERM
+WORLD_DEATH_LINGER = 2.0  # s the agents keep running after an injected world death, to show their hover
 
 
 def hunt_command() -> list[str]:
@@ -143,6 +144,8 @@ class Swarm:
             time.sleep(0.05)
         if world.poll() is None:
             return None
+        if any(f["fault"].endswith("world") or ":world@" in f["fault"] for f in self.injected):
+            stopper.wait(WORLD_DEATH_LINGER)  # let the agents show what they do without a world
         out = world.stdout.read() if world.stdout else ""
         for line in reversed(out.strip().splitlines()):
             if line.startswith("{"):

@@ -1,0 +1,210 @@
+"""The swarm as real processes over Zenoh (loopback unix sockets only, multicast scouting off)."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+import msgpack
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+HUNT = [os.path.join(os.path.dirname(sys.executable), "hunt")]
+if not os.path.exists(HUNT[0]):
+    HUNT = [sys.executable, "-m", "tools.cli"]
+SAME = ("captured", "capture_time", "agent_capture_times", "path_length", "agent_path_lengths", "min_agent_separation",
+        "min_agent_clearance", "min_obstacle_clearance", "min_wall_clearance", "collisions", "mode_share")
+
+
+def prefix() -> str:
+    return f"t{uuid.uuid4().hex[:10]}/hunt"
+
+
+def leftovers(tag: str) -> list[int]:
+    """Processes whose command line mentions this test's key prefix."""
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if tag.encode() in (d / "cmdline").read_bytes():
+                    out.append(int(d.name))
+            except OSError:
+                pass
+    return out
+
+
+def hunt(*args: str, timeout: float = 240) -> tuple[int, dict | None, str]:
+    p = subprocess.run(HUNT + list(args), capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    lines = [l for l in p.stdout.splitlines() if l.startswith("{")]
+    return p.returncode, (json.loads(lines[-1]) if lines else None), p.stderr
+
+
+def run_swarm(*args: str, timeout: float = 240) -> dict:
+    tag = prefix()
+    code, summary, err = hunt("sim", "--json", "--prefix", tag, *args, timeout=timeout)
+    assert code == 0 and summary is not None, err[-2000:]
+    assert leftovers(tag) == [], "a child process outlived the launcher"
+    return summary
+
+
+@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1")])
+def test_lockstep_equals_inprocess(scenario):
+    kind, m, seed = scenario
+    flags = ["--scenario", kind, "--obstacles", m, "--seed", seed]
+    code, ref, err = hunt("sim", "--inprocess", "--json", *flags)
+    assert code == 0, err
+    got = run_swarm("--lockstep", *flags)
+    for key in SAME:
+        assert got[key] == ref[key], key
+    assert got["clock"] == "lockstep" and got["deadline_misses"] == 0 and got["processes"] == 7
+    assert got["mode_share"].get("plan", 0) > 0  # the reservation table really was used
+
+
+@pytest.mark.slow
+def test_sigkill_an_agent_the_others_close_the_ring():
+    s = run_swarm("--obstacles", "10", "--seed", "0", "--inject", "kill:agent:2@3s")
+    assert s["captured"] and s["collisions"] == 0
+    assert [m["event"] for m in s["membership"] if m["agent"] == 2] == ["left"]
+    assert set(s["agent_capture_times"]) == {"0", "1", "3", "4"}  # a ring of the four survivors
+    assert s["injected"][0]["fault"] == "kill:agent:2@3s"
+
+
+@pytest.mark.slow
+def test_sigstop_an_agent_it_is_dropped_then_rejoins():
+    s = run_swarm("--obstacles", "10", "--seed", "0", "--inject", "stop:agent:1@3s+2s")
+    events = [(m["event"], m["time"]) for m in s["membership"] if m["agent"] == 1]
+    assert [e for e, _ in events] == ["left", "back"]
+    assert events[0][1] - 3.0 < 1.5  # noticed within about a second (the 1 s lease)
+    assert s["captured"] and s["collisions"] == 0 and "1" in s["agent_capture_times"]
+
+
+class Listener:
+    """A client session on the launcher's router, collecting (world time, setpoint) as they come."""
+
+    def __init__(self, endpoint: str, tag: str) -> None:
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.endpoint, self.tag = endpoint, tag
+        self.time = 0.0
+        self.setpoints: list[tuple[float, float, dict]] = []  # (wall, world time, setpoint)
+        self._lock = threading.Lock()
+        for _ in range(200):  # the launcher's router may not be up yet
+            try:
+                self.session = zenoh.open(conf)
+                break
+            except Exception:
+                time.sleep(0.1)
+        self.subs = [
+            self.session.declare_subscriber(f"{tag}/world/state", self._world),
+            self.session.declare_subscriber(f"{tag}/agent/*/setpoint", self._setpoint),
+        ]
+
+    def _world(self, sample) -> None:
+        self.time = msgpack.unpackb(sample.payload.to_bytes())["time"]
+
+    def _setpoint(self, sample) -> None:
+        with self._lock:
+            self.setpoints.append((time.monotonic(), self.time, msgpack.unpackb(sample.payload.to_bytes())))
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+def swarm_with_listener(tmp_path, *args: str) -> tuple[int, dict | None, Listener]:
+    tag = prefix()
+    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    proc = subprocess.Popen(HUNT + ["sim", "--json", "--prefix", tag, "--listen", endpoint, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    while not os.path.exists(f"{tmp_path}/router.sock") and proc.poll() is None:
+        time.sleep(0.05)
+    listener = Listener(endpoint, tag)
+    try:
+        out, err = proc.communicate(timeout=240)
+    finally:
+        listener.close()
+    lines = [l for l in out.splitlines() if l.startswith("{")]
+    assert leftovers(tag) == []
+    return proc.returncode, (json.loads(lines[-1]) if lines else None), listener
+
+
+@pytest.mark.slow
+def test_without_a_coordinator_agents_stop_planning_and_resume_when_it_is_back(tmp_path):
+    code, s, heard = swarm_with_listener(tmp_path, "--obstacles", "30", "--seed", "1",
+                                         "--inject", "kill:coordinator@1s", "--inject", "start:coordinator@3s")
+    assert code == 0 and s["captured"] and s["collisions"] == 0
+    modes = [(t, sp["mode"]) for _, t, sp in heard.setpoints]
+    assert any(m == "plan" for t, m in modes if t < 1.0)
+    assert not any(m == "plan" for t, m in modes if 1.3 < t < 3.0)  # no table: no planning
+    assert any(m == "plan" for t, m in modes if t > 3.5)  # planning again
+
+
+@pytest.mark.slow
+def test_when_the_world_dies_every_agent_hovers_within_half_a_second(tmp_path):
+    code, s, heard = swarm_with_listener(tmp_path, "--obstacles", "10", "--seed", "0", "--inject", "kill:world@3s")
+    assert code == 1 and s is None  # no world, no summary
+    last_state = max(w for w, t, _ in heard.setpoints if t < 3.05 and _["mode"] != "hover") if heard.setpoints else 0
+    after = [(w, sp) for w, t, sp in heard.setpoints if w > last_state + 0.05]
+    assert after, "no setpoints after the world died"
+    for agent in range(5):
+        mine = [(w, sp) for w, sp in after if sp["id"] == agent]
+        assert mine, f"agent {agent} went silent instead of hovering"
+        first = mine[0]
+        assert first[0] - last_state < 0.5 + 0.2
+        assert all(sp["mode"] == "hover" and sp["roll"] == 0 and sp["pitch"] == 0 for _, sp in mine)
+
+
+@pytest.mark.slow
+def test_a_new_agent_joins_the_ring():
+    s = run_swarm("--obstacles", "10", "--seed", "0", "--inject", "start:agent:5@2s")
+    joined = [m for m in s["membership"] if m["event"] == "joined"]
+    assert [m["agent"] for m in joined] == [5]
+    assert s["captured"] and s["collisions"] == 0 and set(s["agent_capture_times"]) == {"0", "1", "2", "3", "4", "5"}
+
+
+def test_garbled_and_foreign_messages_are_dropped_and_counted(tmp_path):
+    import zenoh
+
+    tag = prefix()
+    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    flags = ["--obstacles", "10", "--seed", "0"]
+    proc = subprocess.Popen(HUNT + ["sim", "--json", "--lockstep", "--prefix", tag, "--listen", endpoint, *flags],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    while not os.path.exists(f"{tmp_path}/router.sock"):
+        time.sleep(0.05)
+    listener = Listener(endpoint, tag)
+    s = listener.session
+    while listener.time == 0.0 and proc.poll() is None:
+        time.sleep(0.02)
+    for key in ("world/state", "agent/0/setpoint", "agent/1/claim", "agent/x/setpoint"):
+        s.put(f"{tag}/{key}", b"\x93garbage")
+    s.put(f"{tag}/agent/3/setpoint", msgpack.packb({"schema": "someone.else/9", "id": 3}))
+    replies = list(s.get(f"{tag}/coordinator/turn", payload=b"not msgpack", timeout=2.0))
+    listener.close()
+    out, err = proc.communicate(timeout=240)
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert proc.returncode == 0 and summary["captured"]
+    assert summary["dropped_messages"] == 3  # the world's: two setpoint keys with garbage and the foreign one
+    assert replies and replies[0].err is not None  # the coordinator answered the garbage query with an error
+    assert "Traceback" not in err
+    code, ref, _ = hunt("sim", "--inprocess", "--json", *flags)
+    assert all(summary[k] == ref[k] for k in SAME)  # nothing leaked into the hunt
+
+
+def test_bad_fault_schedule_is_one_error_line():
+    for bad, says in (("explode:agent:1@3s", "action must be one of"), ("kill:agent@3s", "needs an id"),
+                      ("stop:agent:1@3s", "needs a duration"), ("soon", "ACTION:ROLE")):
+        code, summary, err = hunt("sim", "--inject", bad)
+        assert code == 2 and summary is None
+        assert err.strip().count("\n") == 0 and says in err, err
