@@ -82,25 +82,26 @@ def polar_errors(
     so the velocity and acceleration rows stay exact derivatives of the clipped error. The radial error is
     never clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
     """
-    px, py = states[:, 0] - target_p[0], states[:, 1] - target_p[1]
-    vx, vy = states[:, 2] - target_v[0], states[:, 3] - target_v[1]
-    ax, ay = states[:, 4] - target_a[0], states[:, 5] - target_a[1]
+    rel = states - np.concatenate([target_p, target_v, target_a])
+    px, py, vx, vy, ax, ay = rel.T
     r = np.maximum(np.hypot(px, py), 1e-6)
     phi = np.arctan2(py, px)
     rdot = (px * vx + py * vy) / r
-    phidot = (px * vy - py * vx) / r**2
+    r2 = r**2
+    phidot = (px * vy - py * vx) / r2
     rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot**2 / r
-    phiddot = (px * ay - py * ax) / r**2 - 2 * rdot * phidot / r
+    phiddot = (px * ay - py * ax) / r2 - 2 * rdot * phidot / r
     dphi = wrap(phi - phi_d)
     if math.isfinite(arc_sat):
         dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
-    e = np.empty((len(r), 6))
-    e[:, 0] = r - r_d
-    e[:, 1] = r * dphi
-    e[:, 2] = rdot
-    e[:, 3] = rdot * dphi + r * phidot
-    e[:, 4] = rddot
-    e[:, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
+    e = np.stack([
+        r - r_d,
+        r * dphi,
+        rdot,
+        rdot * dphi + r * phidot,
+        rddot,
+        rddot * dphi + 2 * rdot * phidot + r * phiddot,
+    ], axis=1)
     return e, phi
 
 

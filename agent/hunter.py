@@ -237,11 +237,21 @@ class Hunter:
         return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, boost, near)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Setpoint:
+        sp = self.command(world, intent, table)
+        self.claim(world, intent, table)
+        return sp
+
+    def claim(self, world: WorldState, intent: Intent, table: SlotTable) -> None:
+        """A non-planner books its predicted path (as far as it is free) for the planners after it. Apart from
+        `command` so a process can send its setpoint first: the claim is for others, not for itself."""
+        if intent.mode in ("encircle", "beta"):
+            table.claim_prefix(world.tick, self.agent_id, intent.priority, intent.forecast.layer_cells(intent.row))
+
+    def command(self, world: WorldState, intent: Intent, table: SlotTable) -> Setpoint:
+        """The setpoint; a planner claims its path here, through the table."""
         mode, u = intent.mode, intent.u
-        fc = intent.forecast
         if mode in ("encircle", "beta"):
             self.path = None
-            table.claim_prefix(world.tick, self.agent_id, intent.priority, fc.layer_cells(intent.row))
         elif mode == "plan":
             u = self._plan_and_track(world, intent, table)
             if u is None:  # walled in for now: brake and hold position; beta still guards

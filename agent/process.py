@@ -176,8 +176,9 @@ class AgentProcess:
         if planning:
             members = tuple(int(a) for a in world.agent_ids)
             self.table.begin(world.tick, intent.priority, members)
-            sp = self.hunter.act(world, intent, self.table)
+            sp = self.hunter.command(world, intent, self.table)
             self._pub.put(sp.pack())
+            self.hunter.claim(world, intent, self.table)
             self.table.finish()
         else:
             sp = self.hunter.act(world, intent, NoTable())
