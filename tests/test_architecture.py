@@ -8,7 +8,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 CORE = [
     "agent/dynamics.py", "agent/lqr.py", "agent/encircle.py", "agent/avoidance.py", "agent/costgrid.py",
     "agent/planner.py", "agent/tracking.py", "agent/hunter.py", "agent/params.py", "agent/limits.py",
-    "coordinator/table.py", "world/sim.py", "world/scoring.py",
+    "coordinator/table.py", "coordinator/turns.py", "world/sim.py", "world/scoring.py", "world/referee.py",
 ]
 IO_MODULES = {"zenoh", "cflib", "time", "socket", "subprocess", "threading", "mcap", "motioncapture", "os", "io"}
 WORLD_MAY_IMPORT_FROM_AGENT = {"agent.dynamics", "agent.messages"}
