@@ -208,3 +208,25 @@ def test_bad_fault_schedule_is_one_error_line():
         code, summary, err = hunt("sim", "--inject", bad)
         assert code == 2 and summary is None
         assert err.strip().count("\n") == 0 and says in err, err
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_every_process_and_reports_the_episode_so_far(tmp_path):
+    import signal
+
+    tag = prefix()
+    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    proc = subprocess.Popen(HUNT + ["sim", "--json", "--prefix", tag, "--listen", endpoint, "--obstacles", "10"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    while not os.path.exists(f"{tmp_path}/router.sock"):
+        time.sleep(0.05)
+    listener = Listener(endpoint, tag)
+    while listener.time < 1.0 and proc.poll() is None:
+        time.sleep(0.05)
+    listener.close()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["interrupted"] and 1.0 <= summary["sim_time"] < 20
+    assert leftovers(tag) == [] and "Traceback" not in err

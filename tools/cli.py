@@ -202,13 +202,15 @@ def cmd_distributed(args) -> int:
     if summary is None:
         print("hunt: error: the world ended without a summary (killed, or did not start)", file=sys.stderr)
         return 1
+    if summary.get("interrupted"):
+        print("hunt: interrupted; the episode so far:", file=sys.stderr)
     if args.json:
         print(json.dumps(summary, separators=(",", ":")))
     else:
         lat = summary["latency_ms"]
         print(describe(summary) + f"\n{summary['clock']}: latency p50 {lat['p50']} ms, p99 {lat['p99']} ms, "
               f"{summary['deadline_misses']} deadline misses; injected {[f['fault'] for f in summary['injected']]}")
-    return 0
+    return 130 if summary.get("interrupted") else 0
 
 
 def cmd_sim(args, parser) -> int:

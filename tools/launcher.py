@@ -142,8 +142,13 @@ class Swarm:
         deadline = time.monotonic() + timeout
         while not stopper.stopped and world.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-        if world.poll() is None:
-            return None
+        if world.poll() is None:  # Ctrl-C or timeout: the world ends the episode early and still reports
+            world.send_signal(signal.SIGCONT)
+            world.terminate()
+            try:
+                world.wait(GRACE)
+            except subprocess.TimeoutExpired:
+                return None
         if any(f["fault"].endswith("world") or ":world@" in f["fault"] for f in self.injected):
             stopper.wait(WORLD_DEATH_LINGER)  # let the agents show what they do without a world
         out = world.stdout.read() if world.stdout else ""
