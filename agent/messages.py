@@ -19,6 +19,20 @@ class MessageError(ValueError):
     pass
 
 
+_NUM, _INT, _STR = {"type": "number"}, {"type": "integer"}, {"type": "string"}
+
+
+def _obj(title: str, props: dict, description: str = "") -> dict:
+    return {"title": title, "description": description, "type": "object", "properties": props, "required": sorted(props)}
+
+
+def _list(item: dict, n: int | None = None) -> dict:
+    out = {"type": "array", "items": item}
+    if n is not None:
+        out["minItems"] = out["maxItems"] = n
+    return out
+
+
 @dataclass(frozen=True)
 class Setpoint:
     agent_id: int
@@ -43,6 +57,13 @@ class Setpoint:
 
     def pack(self) -> bytes:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @staticmethod
+    def json_schema() -> dict:
+        return _obj(SCHEMA, {
+            "schema": {"const": SCHEMA}, "id": _INT, "tick": _INT, "roll": _NUM, "pitch": _NUM, "yaw_rate": _NUM,
+            "height": _NUM, "mode": {"enum": list(MODES)},
+        }, "Crazyflie setpoint: roll, pitch (deg), yaw rate (deg/s), height (m), answering world tick `tick`")
 
     @staticmethod
     def unpack(data: bytes) -> "Setpoint":
@@ -103,6 +124,13 @@ class ClaimOp:
         )
 
     @staticmethod
+    def json_schema() -> dict:
+        return _obj(CLAIM_SCHEMA, {
+            "schema": {"const": CLAIM_SCHEMA}, "op": {"enum": list(CLAIM_OPS)}, "round": _INT, "id": _INT,
+            "priority": _list(_INT, 2), "members": _list(_INT), "cells": _list(_list(_INT, 2)),
+        }, "An agent's op in planning round `round`: cells are grid cells at planner layers 0..T")
+
+    @staticmethod
     def unpack(data: bytes) -> "ClaimOp":
         try:
             d = msgpack.unpackb(data, raw=False)
@@ -120,3 +148,48 @@ class ClaimOp:
         if op.op not in CLAIM_OPS or len(op.priority) != 2 or any(len(c) != 2 for c in op.cells):
             raise MessageError("bad claim message: unknown op or malformed priority / cells")
         return op
+
+
+STATUS_SCHEMA = "hunt.agent_status/1"
+
+
+@dataclass(frozen=True)
+class Status:
+    """What an agent did this tick, for logs, recordings and plots (nothing acts on it): its mode, its slot
+    angle and the path it follows or is predicted to follow (planner waypoints or the encirclement prediction,
+    at the planner's layers), and how long the tick took it."""
+
+    agent_id: int
+    tick: int
+    mode: str
+    phi_d: float  # rad, its slot on the ring
+    path: tuple  # ((x, y), ...) m
+    compute_ms: float
+
+    def to_dict(self) -> dict:
+        return {
+            "schema": STATUS_SCHEMA, "id": self.agent_id, "tick": self.tick, "mode": self.mode, "phi_d": self.phi_d,
+            "path": [[float(x), float(y)] for x, y in self.path], "compute_ms": self.compute_ms,
+        }
+
+    def pack(self) -> bytes:
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @staticmethod
+    def json_schema() -> dict:
+        return _obj(STATUS_SCHEMA, {
+            "schema": {"const": STATUS_SCHEMA}, "id": _INT, "tick": _INT, "mode": {"enum": list(MODES)},
+            "phi_d": _NUM, "path": _list(_list(_NUM, 2)), "compute_ms": _NUM,
+        }, "An agent's mode, slot angle (rad), followed or predicted path (m) and compute time (ms) for one tick")
+
+    @staticmethod
+    def from_dict(d: dict) -> "Status":
+        try:
+            if d.get("schema") != STATUS_SCHEMA:
+                raise MessageError("not an agent status")
+            return Status(int(d["id"]), int(d["tick"]), str(d["mode"]), float(d["phi_d"]),
+                          tuple((float(x), float(y)) for x, y in d["path"]), float(d["compute_ms"]))
+        except MessageError:
+            raise
+        except Exception as exc:
+            raise MessageError(f"bad agent status: {type(exc).__name__}: {exc}") from None

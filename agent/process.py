@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from agent.hunter import Hunter
-from agent.messages import ClaimOp, Setpoint
+from agent.messages import ClaimOp, Setpoint, Status
 from agent.params import Params
 from coordinator.messages import Grant, MessageError as GrantError
 from tools.net import DropCounter, Keys, Stopper, open_session
@@ -111,8 +111,10 @@ class AgentProcess:
         self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
         self._received_at = 0.0
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
+        self._status = session.declare_publisher(keys.status(agent_id))
         self._entities = [
             self._pub,
+            self._status,
             session.declare_subscriber(keys.world_state, self._on_world),
             session.declare_subscriber(keys.world_summary, self._on_summary),
             session.liveliness().declare_subscriber(keys.alive_coordinator, self._on_coordinator, history=True),
@@ -165,24 +167,32 @@ class AgentProcess:
                 self.hovers = 0
 
     def answer(self, world: WorldState) -> None:
-        try:
-            row_ok = self.agent_id in set(world.agent_ids.tolist())
-        except Exception:
-            row_ok = False
-        if not row_ok:
+        started = time.perf_counter()
+        if self.agent_id not in set(world.agent_ids.tolist()):
             return  # not hunting in this state (joining, or the world took it for gone)
         planning = self.coordinator_alive
         intent = self.hunter.prepare(world, planning=planning)
+        table = self.table if planning else NoTable()
         if planning:
-            members = tuple(int(a) for a in world.agent_ids)
-            self.table.begin(world.tick, intent.priority, members)
-            sp = self.hunter.command(world, intent, self.table)
-            self._pub.put(sp.pack())
-            self.hunter.claim(world, intent, self.table)
+            self.table.begin(world.tick, intent.priority, tuple(int(a) for a in world.agent_ids))
+        sp = self.hunter.command(world, intent, table)
+        self._pub.put(sp.pack())
+        self.hunter.claim(world, intent, table)
+        if planning:
             self.table.finish()
+        self._status.put(self.status(world, intent, sp, started).pack())
+
+    def status(self, world: WorldState, intent, sp: Setpoint, started: float) -> Status:
+        fc, row = intent.forecast, intent.row
+        if self.hunter.path is not None and sp.mode in ("plan", "beta"):
+            path = self.hunter.path
+        elif fc is not None:
+            path = fc.predicted(self.params.layers)[:, row]
         else:
-            sp = self.hunter.act(world, intent, NoTable())
-            self._pub.put(sp.pack())
+            path = ()
+        phi = float(fc.phi_d[row]) if fc is not None else 0.0
+        return Status(self.agent_id, world.tick, sp.mode, phi, tuple(map(tuple, np.asarray(path).reshape(-1, 2))),
+                      round((time.perf_counter() - started) * 1e3, 3))
 
     def report(self) -> None:
         if self.timing:

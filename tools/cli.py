@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--realtime", action="store_true", help="distributed: the world ticks on the wall clock (the default)")
     sim.add_argument("--inject", action="append", default=[], metavar="FAULT",
                      help="distributed: a fault, e.g. kill:agent:2@5s, stop:agent:1@4s+2s, kill:coordinator@6s; repeatable")
+    sim.add_argument("--record", metavar="FILE.mcap", help="distributed: record every message to MCAP (hunt record)")
     _process_args(sim)
 
     world = sub.add_parser("world", help="the world process: simulated source, clock, scoring")
@@ -93,6 +94,24 @@ def build_parser() -> argparse.ArgumentParser:
     coord.add_argument("--lease", type=float, default=2.0, metavar="SECONDS", help="clear the table after this long without claims")
     _process_args(coord)
 
+    rec = sub.add_parser("record", help="record every message of a swarm to MCAP (Foxglove-ready)")
+    rec.add_argument("--out", required=True, metavar="FILE.mcap")
+    rec.add_argument("--key", default=None, metavar="KEYEXPR", help="what to record (default <prefix>/**)")
+    rec.add_argument("--metadata", metavar="FILE.json", help="more metadata to store (the launcher's scenario and command)")
+    rec.add_argument("--recover", metavar="CUT.mcap", help="do not record: copy a cut-off recording into a complete --out")
+    _process_args(rec)
+
+    rep = sub.add_parser("replay", help="republish a recording on Zenoh with its original spacing")
+    rep.add_argument("file", metavar="FILE.mcap")
+    rep.add_argument("--speed", type=float, default=1.0, help="times faster than recorded (default 1)")
+    rep.add_argument("--key", default=None, metavar="KEYEXPR", help="only keys matching this, e.g. 'hunt/world/**'")
+    rep.add_argument("--wait", type=float, default=0.5, metavar="SECONDS", help="pause before the first message (default 0.5)")
+    _process_args(rep)
+
+    plo = sub.add_parser("plot", help="pictures of a recording: trajectories, radial and angular errors")
+    plo.add_argument("file", metavar="FILE.mcap")
+    plo.add_argument("--out", required=True, metavar="DIR")
+
     agent = sub.add_parser("agent", help="one agent: encirclement, beta, planning, setpoints")
     agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
     agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
@@ -115,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sim(args, parser)
         if args.command == "scenario":
             return cmd_scenario(args)
-        if args.command in ("world", "coordinator", "agent"):
+        if args.command in ("world", "coordinator", "agent", "record", "replay"):
             return cmd_process(args)
+        if args.command == "plot":
+            return cmd_plot(args)
     except ScenarioError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -165,6 +186,14 @@ def cmd_process(args) -> int:
             from coordinator.service import run
 
             return run(args)
+        if args.command == "record":
+            from tools.recorder import run
+
+            return run(args)
+        if args.command == "replay":
+            from tools.replay import run
+
+            return run(args)
         from agent.process import run
 
         if args.query_timeout is None:
@@ -189,8 +218,15 @@ def cmd_distributed(args) -> int:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if args.plot:
-        print("hunt: error: --plot needs --inprocess (record the swarm and plot the recording instead)", file=sys.stderr)
+        print("hunt: error: --plot needs --inprocess (use --record F.mcap, then hunt plot F.mcap --out DIR)", file=sys.stderr)
         return EXIT_USAGE
+    if args.record:
+        from tools.recorder import check_writable
+
+        problem = check_writable(args.record)
+        if problem:
+            print(f"hunt: error: --record: {problem}", file=sys.stderr)
+            return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
     params_argv = [x for name, value in args.param for x in ("--param", f"{name}={value}")]
@@ -268,6 +304,26 @@ def describe(s: dict) -> str:
 
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.2f} m"
+
+
+def cmd_plot(args) -> int:
+    import os
+
+    if not os.path.isfile(args.file):
+        print(f"hunt plot: error: no such recording {args.file}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        from tools.plot import plot_recording
+
+        paths = plot_recording(args.file, args.out)
+    except ImportError:
+        print("hunt plot: error: needs matplotlib: pip install -e '.[plot]'", file=sys.stderr)
+        return EXIT_USAGE
+    except (OSError, ValueError) as exc:
+        print(f"hunt plot: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print("wrote " + ", ".join(paths))
+    return 0
 
 
 def cmd_scenario(args) -> int:

@@ -70,7 +70,8 @@ class Swarm:
             self.session = open_session(a, mode="client", listen=[])
 
     def spawn(self, role: str, extra: list[str]) -> None:
-        cmd = hunt_command() + [role.split(":")[0]] + extra + self.zenoh_flags()
+        program = "record" if role == "recorder" else role.split(":")[0]
+        cmd = hunt_command() + [program] + extra + self.zenoh_flags()
         if self.args.verbose:
             cmd.append("--verbose")
         out = subprocess.PIPE if role == "world" else subprocess.DEVNULL
@@ -81,11 +82,29 @@ class Swarm:
         clock = ["--lockstep"] if a.lockstep else []
         return ["--id", str(agent_id)] + clock + self.params_argv
 
-    def start(self) -> None:
+    def start_recorder(self, stopper: Stopper) -> None:
+        """The recorder first, and only once it is subscribed does the swarm start: nothing is missed."""
+        meta = {"command": " ".join(sys.argv), "scenario": sc.dump(self.scenario), "seed": self.scenario.seed,
+                "scenario_name": self.scenario.name}
+        meta_file = os.path.join(self.tmp, "metadata.json")
+        with open(meta_file, "w") as f:
+            json.dump(meta, f)
+        self.spawn("recorder", ["--out", self.args.record, "--metadata", meta_file])
+        key = Keys(self.args.prefix).alive_recorder
+        deadline = time.monotonic() + 30
+        while not stopper.stopped and time.monotonic() < deadline and self.children["recorder"].poll() is None:
+            if any(True for _ in self.session.liveliness().get(key, timeout=0.5)):
+                return
+            time.sleep(0.05)
+        raise RuntimeError("the recorder did not start")
+
+    def start(self, stopper: Stopper) -> None:
         a = self.args
         self.start_router()
         self.scenario_file = os.path.join(self.tmp, "scenario.toml")
         sc.save(self.scenario, self.scenario_file)
+        if a.record:
+            self.start_recorder(stopper)
         clock = ["--lockstep"] if a.lockstep else []
         self.spawn("coordinator", clock)
         for i in range(len(self.scenario.agents)):
@@ -160,6 +179,25 @@ class Swarm:
         return None
 
     def stop(self) -> None:
+        recorder = self.children.pop("recorder", None)
+        self._stop_children()
+        if recorder is not None:  # last, so it sees everything; it has time to finish the file
+            self.children["recorder"] = recorder
+            if recorder.poll() is None:
+                recorder.send_signal(signal.SIGCONT)
+                recorder.terminate()
+            try:
+                recorder.wait(30)
+            except subprocess.TimeoutExpired:
+                recorder.kill()
+                recorder.wait()
+        if getattr(self, "_sub", None) is not None:
+            self._sub.undeclare()
+        if self.session is not None:
+            self.session.close()
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def _stop_children(self) -> None:
         for child in self.children.values():
             if child.poll() is None:
                 try:
@@ -174,11 +212,6 @@ class Swarm:
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait()
-        if getattr(self, "_sub", None) is not None:
-            self._sub.undeclare()
-        if self.session is not None:
-            self.session.close()
-        shutil.rmtree(self.tmp, ignore_errors=True)
 
 
 def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> dict | None:
@@ -186,7 +219,7 @@ def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> 
     swarm = Swarm(args, scenario, params_argv)
     swarm.dt, swarm.alpha = params.dt, params.alpha
     try:
-        swarm.start()
+        swarm.start(stopper)
         fault_thread = threading.Thread(target=swarm.run_faults, args=(faults, stopper), daemon=True)
         fault_thread.start()
         limit = scenario.time_limit + args.hold

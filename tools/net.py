@@ -61,6 +61,7 @@ def make_config(args, mode: str | None = None, listen: list[str] | None = None):
         if args.no_multicast_scouting:
             conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+        conf.insert_json5("timestamping/enabled", "{router: true, peer: true, client: true}")
     except Exception as exc:  # zenoh raises ZError with a long message
         raise NetError(f"bad zenoh configuration: {_first_line(exc)}") from None
     return conf
@@ -97,9 +98,14 @@ class Keys:
         self.alive_agents = f"{p}/alive/agent/*"
         self.alive_world = f"{p}/alive/world"
         self.alive_coordinator = f"{p}/alive/coordinator"
+        self.alive_recorder = f"{p}/alive/recorder"
+        self.everything = f"{p}/**"
 
     def setpoint(self, agent_id: int) -> str:
         return f"{self.prefix}/agent/{agent_id}/setpoint"
+
+    def status(self, agent_id: int) -> str:
+        return f"{self.prefix}/agent/{agent_id}/status"
 
     def claim_op(self, agent_id: int) -> str:
         return f"{self.prefix}/agent/{agent_id}/claim"

@@ -44,3 +44,80 @@ def plot_episode(episode, path: str, title: str | None = None) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_recording(path: str, out_dir: str) -> list[str]:
+    """From a recording: the trajectories in the arena, and each agent's radial error r - r_d and angular
+    error phi - phi_d against time (the paper's Figs. 1, 2 and 5). phi_d is what each agent reported in its
+    status; without statuses it is recomputed from the world state's assignment basis."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    from agent.encircle import assign_slots, slot_angles, wrap
+    from tools import recording
+
+    worlds, phi = [], {}
+    for r in recording.read_messages(path):
+        if r.schema == recording.WORLD_SCHEMA:
+            worlds.append(r.message)
+        elif r.schema == recording.STATUS_SCHEMA:
+            phi[(int(r.message["tick"]), int(r.message["id"]))] = float(r.message["phi_d"])
+    if not worlds:
+        raise ValueError(f"{path} has no world states")
+    tracks: dict[int, list] = {}
+    errors: dict[int, list] = {}
+    for w in worlds:
+        ids = w["agents"]["id"]
+        tx, ty = w["target"]["position"]
+        basis = np.asarray(w["basis"]["agent_positions"], dtype=float).reshape(-1, 2)
+        fallback = slot_angles(len(ids))[assign_slots(basis, np.asarray(w["basis"]["target_position"]))] if len(ids) else []
+        for i, a in enumerate(ids):
+            x, y = w["agents"]["state"][i][0:2]
+            tracks.setdefault(a, []).append((w["time"], x, y))
+            p_d = phi.get((w["tick"], a), fallback[i])
+            r = float(np.hypot(x - tx, y - ty))
+            errors.setdefault(a, []).append((w["time"], r - w["ring"]["radius"], float(wrap(np.arctan2(y - ty, x - tx) - p_d))))
+    os.makedirs(out_dir, exist_ok=True)
+    last = worlds[-1]
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    wd, ht = last["arena"]
+    ax.add_patch(Rectangle((0, 0), wd, ht, fill=False, lw=1.5, color="k"))
+    for (x, y), rad in zip(last["obstacles"]["position"], last["obstacles"]["radius"]):
+        ax.add_patch(Circle((x, y), rad, color="0.45", alpha=0.8))
+    target = np.array([w["target"]["position"] for w in worlds])
+    ax.plot(target[:, 0], target[:, 1], color="goldenrod", lw=1, ls="--")
+    ax.add_patch(Circle(target[-1], last["ring"]["radius"], fill=False, color="goldenrod", ls="--"))
+    colors = plt.cm.tab10(np.arange(len(tracks)) % 10)
+    for c, (a, tr) in zip(colors, sorted(tracks.items())):
+        tr = np.array(tr)
+        ax.plot(tr[:, 1], tr[:, 2], color=c, lw=1.4, label=f"agent {a}")
+        ax.plot(*tr[0, 1:], marker="o", ms=4, color=c)
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.3, wd + 0.3)
+    ax.set_ylim(-0.3, ht + 0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"{os.path.basename(path)}: {len(worlds)} world states, {last['time']:.1f} s")
+    fig.tight_layout()
+    out = [os.path.join(out_dir, "trajectories.png"), os.path.join(out_dir, "errors.png")]
+    fig.savefig(out[0], dpi=110)
+    plt.close(fig)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for c, (a, e) in zip(colors, sorted(errors.items())):
+        e = np.array(e)
+        a1.plot(e[:, 0], e[:, 1], color=c, lw=1.2, label=f"agent {a}")
+        a2.plot(e[:, 0], np.degrees(e[:, 2]), color=c, lw=1.2)
+    a1.set_ylabel("radial error r - r_d (m)")
+    a2.set_ylabel("angular error (deg)")
+    a2.set_xlabel("time (s)")
+    a1.legend(fontsize=7)
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out[1], dpi=110)
+    plt.close(fig)
+    return out

@@ -93,6 +93,34 @@ class WorldState:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @staticmethod
+    def json_schema() -> dict:
+        num, xy = {"type": "number"}, {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+
+        def obj(props: dict, description: str = "") -> dict:
+            return {"type": "object", "description": description, "properties": props, "required": sorted(props)}
+
+        def rows(item: dict) -> dict:
+            return {"type": "array", "items": item}
+
+        return {
+            "title": SCHEMA,
+            **obj({
+                "schema": {"const": SCHEMA}, "tick": {"type": "integer"}, "time": num, "arena": xy,
+                "ring": obj({"radius": num, "eps_r": num, "eps_phi": num}, "r_d (m), tolerances (m, rad)"),
+                "target": obj({"position": xy, "velocity": xy, "acceleration": xy}, "m, m/s, m/s^2"),
+                "obstacles": obj({"position": rows(xy), "velocity": rows(xy), "radius": rows(num)}),
+                "agents": obj({
+                    "id": rows({"type": "integer"}),
+                    "state": rows({"type": "array", "items": num, "minItems": 6, "maxItems": 6}),
+                    "radius": rows(num),
+                }, "hunting agents: state = x, y, vx, vy, ax, ay"),
+                "stale": {"type": "boolean"},
+                "basis": obj({"tick": {"type": "integer"}, "agent_positions": rows(xy), "target_position": xy},
+                             "input of the angle assignment"),
+            }, "The world state of one control tick (m, s, rad)"),
+        }
+
+    @staticmethod
     def from_dict(d: dict) -> "WorldState":
         try:
             if d.get("schema") != SCHEMA:

@@ -1,0 +1,150 @@
+"""`hunt record --out FILE.mcap`: a process that writes every message it sees under `--key` (default
+`<prefix>/**`) to MCAP (tools/recording.py), and the liveliness changes, and a `/scene` per world state.
+
+Zenoh callbacks only queue; one thread writes and flushes. SIGINT / SIGTERM: stop subscribing, write what is
+queued, finish the file (summary and index), print how many messages came in and went out.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import sys
+import threading
+import time
+
+from tools import recording
+from tools.net import Keys, Stopper, open_session
+
+log = logging.getLogger("hunt")
+
+
+def check_writable(path: str) -> str | None:
+    """None if `path` can be created; else why not (one line)."""
+    folder = os.path.dirname(os.path.abspath(path)) or "."
+    if os.path.isdir(path):
+        return f"{path} is a directory"
+    if not os.path.isdir(folder):
+        return f"folder {folder} does not exist"
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        return f"{path} is not writable"
+    return None
+
+
+def version() -> str:
+    try:
+        from importlib.metadata import version as v
+
+        return v("hunt")
+    except Exception:
+        return "unknown"
+
+
+class Recorder:
+    def __init__(self, session, keys: Keys, key_expr: str, stream, metadata: dict) -> None:
+        self.session, self.keys = session, keys
+        self.log = recording.McapLog(stream)
+        self.log.metadata("hunt", metadata)
+        self.inbox: queue.Queue = queue.Queue()
+        self.received = 0
+        self.statuses: dict[int, dict] = {}
+        self._lock = threading.Lock()
+        self._entities = [
+            session.declare_subscriber(key_expr, self._on_sample),
+            session.liveliness().declare_subscriber(f"{keys.prefix}/alive/**", self._on_alive, history=True),
+        ]
+        self._token = session.liveliness().declare_token(keys.alive_recorder)
+
+    def _on_sample(self, sample) -> None:
+        recv = recording.now_ns()
+        stamp = None
+        ts = sample.timestamp
+        if ts is not None:
+            try:
+                stamp = int(ts.get_time().timestamp() * 1e9)
+            except Exception:
+                stamp = None
+        with self._lock:
+            self.received += 1
+        self.inbox.put(("sample", str(sample.key_expr), sample.payload.to_bytes(), recv, stamp))
+
+    def _on_alive(self, sample) -> None:
+        self.inbox.put(("alive", str(sample.key_expr), not str(sample.kind).endswith("DELETE"), recording.now_ns(), None))
+
+    def write_pending(self, until: float | None = None) -> None:
+        while True:
+            try:
+                kind, key, data, recv, stamp = self.inbox.get(timeout=0.05 if until is None else 0)
+            except queue.Empty:
+                return
+            if kind == "alive":
+                self.log.write(f"{self.keys.prefix}/alive", recording.ALIVE_SCHEMA, {"key": key, "alive": data}, recv)
+                continue
+            topic, schema, message = recording.classify(key, data)
+            self.log.write(topic, schema, message, recv, stamp)
+            if schema == recording.STATUS_SCHEMA:
+                self.statuses[int(message["id"])] = message
+            elif schema == recording.WORLD_SCHEMA:
+                self.log.write(recording.SCENE_TOPIC, recording.SCENE_SCHEMA, recording.scene_update(message, self.statuses), recv, stamp)
+
+    def run(self, stopper: Stopper) -> None:
+        last_flush = time.monotonic()
+        while not stopper.stopped:
+            self.write_pending()
+            if time.monotonic() - last_flush >= recording.FLUSH_EVERY:
+                self.log.stream.flush()
+                last_flush = time.monotonic()
+
+    def close(self) -> tuple[int, int]:
+        self._token.undeclare()
+        for e in self._entities:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        self.write_pending(until=0)
+        self.log.metadata("hunt.counts", {"received": self.received, "written": self.log.count})
+        self.log.finish()
+        return self.received, self.log.count
+
+
+def run(args) -> int:
+    if args.recover:
+        problem = check_writable(args.out)
+        if problem:
+            print(f"hunt record: error: {problem}", file=sys.stderr)
+            return 2
+        if not os.path.isfile(args.recover):
+            print(f"hunt record: error: no such recording {args.recover}", file=sys.stderr)
+            return 2
+        n = recording.recover(args.recover, args.out)
+        print(f"recovered {n} messages from {args.recover} into {args.out}")
+        return 0
+    problem = check_writable(args.out)
+    if problem:
+        print(f"hunt record: error: {problem}", file=sys.stderr)
+        return 2
+    metadata = {"command": " ".join(sys.argv), "version": version(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if args.metadata:
+        try:
+            with open(args.metadata) as f:
+                metadata.update(json.load(f))
+        except (OSError, ValueError) as exc:
+            print(f"hunt record: error: cannot read --metadata {args.metadata}: {exc}", file=sys.stderr)
+            return 2
+    stopper = Stopper()
+    keys = Keys(args.prefix)
+    session = open_session(args)
+    try:
+        with open(args.out, "wb") as stream:
+            rec = Recorder(session, keys, args.key or keys.everything, stream, metadata)
+            try:
+                rec.run(stopper)
+            finally:
+                got, wrote = rec.close()
+        print(f"recorded {got} messages ({wrote} records with scenes and liveliness) to {args.out}", flush=True)
+    finally:
+        session.close()
+    return 0
