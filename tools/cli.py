@@ -112,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
     plo.add_argument("file", metavar="FILE.mcap")
     plo.add_argument("--out", required=True, metavar="DIR")
 
+    radio = sub.add_parser("radio", help="the Crazyradio bridge: agents' setpoints to real Crazyflies (cflib)")
+    radio.add_argument("--config", required=True, metavar="robots.toml", help="robot config (examples/robots.toml)")
+    radio.add_argument("--robot", action="append", default=[], metavar="NAME", help="only these robots (this dongle's); repeatable")
+    radio.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="commands per second per drone (default 10)")
+    _process_args(radio)
+
     agent = sub.add_parser("agent", help="one agent: encirclement, beta, planning, setpoints")
     agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
     agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
@@ -134,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sim(args, parser)
         if args.command == "scenario":
             return cmd_scenario(args)
-        if args.command in ("world", "coordinator", "agent", "record", "replay"):
+        if args.command in ("world", "coordinator", "agent", "record", "replay", "radio"):
             return cmd_process(args)
         if args.command == "plot":
             return cmd_plot(args)
@@ -188,6 +194,10 @@ def cmd_process(args) -> int:
             return run(args)
         if args.command == "record":
             from tools.recorder import run
+
+            return run(args)
+        if args.command == "radio":
+            from tools.radio import run
 
             return run(args)
         if args.command == "replay":

@@ -90,6 +90,7 @@ class Keys:
         self.prefix = p
         self.world_state = f"{p}/world/state"
         self.world_summary = f"{p}/world/summary"
+        self.world_poses = f"{p}/world/poses"
         self.setpoints = f"{p}/agent/*/setpoint"
         self.claims_ops = f"{p}/agent/*/claim"
         self.turn = f"{p}/coordinator/turn"
