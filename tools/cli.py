@@ -74,7 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
     _process_args(sim)
 
     world = sub.add_parser("world", help="the world process: simulated source, clock, scoring")
-    world.add_argument("--source", choices=("sim",), default="sim", help="where the world state comes from")
+    world.add_argument("--source", choices=("sim", "mocap"), default="sim", help="where the world state comes from")
+    world.add_argument("--robots", metavar="robots.toml", help="mocap: the robot config (examples/robots.toml)")
+    world.add_argument("--mocap-type", choices=("optitrack", "vicon", "qualisys", "vrpn", "mock"), default=None)
+    world.add_argument("--mocap-host", metavar="H", help="mocap: the motion capture system's host name or address")
+    world.add_argument("--mocap-option", type=_param, action="append", default=[], metavar="KEY=VALUE",
+                       help="mocap: more libmotioncapture options, e.g. rigid_bodies=... for mock; repeatable")
+    world.add_argument("--mocap-timeout", type=float, default=10.0, metavar="SECONDS", help="mocap: give up connecting after (default 10)")
+    world.add_argument("--check", action="store_true", help="mocap: print which configured bodies are seen, then exit")
     _scenario_args(world)
     world.add_argument("--scenario-file", metavar="F", help="TOML scenario (overrides the generator flags)")
     world.add_argument("--lockstep", action="store_true", help="advance only when every hunting agent answered")
@@ -113,7 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     plo.add_argument("--out", required=True, metavar="DIR")
 
     radio = sub.add_parser("radio", help="the Crazyradio bridge: agents' setpoints to real Crazyflies (cflib)")
-    radio.add_argument("--config", required=True, metavar="robots.toml", help="robot config (examples/robots.toml)")
+    radio.add_argument("--robots", required=True, metavar="robots.toml",
+                       help="robot config (examples/robots.toml); --config stays the Zenoh configuration, as everywhere")
     radio.add_argument("--robot", action="append", default=[], metavar="NAME", help="only these robots (this dongle's); repeatable")
     radio.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="commands per second per drone (default 10)")
     _process_args(radio)
@@ -187,6 +195,14 @@ def cmd_process(args) -> int:
         if args.command == "world":
             from world.process import run
 
+            if args.source == "mocap":
+                if not args.robots or not args.mocap_type:
+                    print("hunt world: error: --source mocap needs --robots robots.toml and --mocap-type", file=sys.stderr)
+                    return EXIT_USAGE
+                if args.lockstep:
+                    print("hunt world: error: motion capture runs on the wall clock; drop --lockstep", file=sys.stderr)
+                    return EXIT_USAGE
+                return run(args, None)
             return run(args, load_scenario(args))
         if args.command == "coordinator":
             from coordinator.service import run

@@ -1,4 +1,4 @@
-"""`hunt radio --config robots.toml`: the one process that owns the Crazyradio (one process per dongle). It
+"""`hunt radio --robots robots.toml`: the one process that owns the Crazyradio (one process per dongle). It
 connects every robot with cflib, takes off, forwards each agent's setpoint with `send_zdistance_setpoint` at
 the control rate and each robot's mocap pose with `extpos`, and lands everyone on Ctrl-C.
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -212,14 +213,14 @@ def run(args) -> int:
 
     from world import robots as rb
 
-    config = rb.load(args.config)
+    config = rb.load(args.robots)
     stopper = Stopper()
     links: dict[int, DroneLink] = {}
     crazyflies = []
     chosen = [r for r in config.robots if not args.robot or r.name in args.robot]
     unknown = sorted(set(args.robot or ()) - {r.name for r in config.robots})
     if unknown:
-        print(f"hunt radio: error: no robot named {unknown[0]!r} in {config.source}", flush=True)
+        print(f"hunt radio: error: no robot named {unknown[0]!r} in {config.source}", file=sys.stderr, flush=True)
         return 2
     for robot in chosen:
         cf = connect_crazyflie(robot)
@@ -229,7 +230,7 @@ def run(args) -> int:
         cf.connection_lost.add_callback(lambda uri, msg, r=robot: links[r.agent_id].lost(time.monotonic(), msg))
         links[robot.agent_id] = DroneLink(robot, cf, config.height)
     if not links:
-        print("hunt radio: error: no robot could be reached", flush=True)
+        print("hunt radio: error: no robot could be reached", file=sys.stderr, flush=True)
         return 1
     bridge = Bridge(config, links, args.rate)
     keys = Keys(args.prefix)

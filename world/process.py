@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import sys
 import threading
 import time
 
@@ -32,6 +33,7 @@ from world.sim import Simulator, spawn_point
 
 log = logging.getLogger("hunt")
 SUMMARY_SCHEMA = "hunt.summary/1"
+POSES_SCHEMA = "hunt.poses/1"  # {tick, bodies: {name: [x, y, z, qx, qy, qz, qw]}}: mocap poses for the radio's extpos
 
 
 class WorldProcess:
@@ -133,6 +135,8 @@ class WorldProcess:
                 self._tick, self._answers = world.tick, {}
                 self._published_at = time.monotonic()
             self._pub.put(world.pack())
+            if hasattr(src, "poses"):
+                self.session.put(self.keys.world_poses, msgpack.packb({"schema": POSES_SCHEMA, "tick": world.tick, "bodies": src.poses()}))
             if self.lockstep:
                 with self._lock:
                     ok = self._lock.wait_for(
@@ -179,24 +183,64 @@ def _pct(values: np.ndarray, q: float) -> float | None:
     return round(float(np.percentile(values, q)), 3) if len(values) else None
 
 
-def run(args, scenario: Scenario) -> int:
+def make_source(args, scenario: Scenario | None):
+    """(source, scenario, agent ids to wait for) for `--source`."""
+    if args.source == "sim":
+        ids = range(len(scenario.agents)) if args.wait_agents is None else range(args.wait_agents)
+        return Simulator(scenario, dt=args.dt, alpha=args.alpha), scenario, list(ids)
+    from world import robots
+    from world.mocap import MocapReader, MocapSource, mock_bodies
+
+    config = robots.load(args.robots)
+    options = dict(args.mocap_option)
+    if args.mocap_host:
+        options.setdefault("hostname", args.mocap_host)
+    if args.mocap_type == "mock":
+        options.setdefault("rigid_bodies", mock_bodies(config))
+    source = MocapSource(config, MocapReader(args.mocap_type, options, connect_timeout=args.mocap_timeout), dt=args.dt)
+    ids = [r.agent_id for r in config.robots] if args.wait_agents is None else list(range(args.wait_agents))
+    return source, source.scenario, ids
+
+
+def check(source) -> int:
+    """`--check`: which configured bodies the motion capture sees."""
+    time.sleep(0.5)
+    seen = source.reader.snapshot()
+    cfg = source.config
+    names = [r.body for r in cfg.robots] + [cfg.target.body] + [o.body for o in cfg.obstacles]
+    for n in names:
+        print(f"{n}: " + (f"at ({seen[n][0][0]:.3f}, {seen[n][0][1]:.3f}, {seen[n][0][2]:.3f})" if n in seen else "MISSING"))
+    return 0 if all(n in seen for n in names) else 1
+
+
+def run(args, scenario: Scenario | None) -> int:
     stopper = Stopper()
-    session = open_session(args)
     try:
-        source = Simulator(scenario, dt=args.dt, alpha=args.alpha)
-        proc = WorldProcess(session, Keys(args.prefix), scenario, source, args.lockstep, args.hold, args.time_limit)
+        source, scenario, ids = make_source(args, scenario)
+    except ValueError as exc:
+        print(f"hunt world: error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    try:
+        if getattr(args, "check", False):
+            return check(source)
+        session = open_session(args)
         try:
-            ids = range(len(scenario.agents)) if args.wait_agents is None else range(args.wait_agents)
-            extra = [Keys(args.prefix).alive_coordinator] if args.wait_coordinator else []
-            if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
-                if stopper.stopped:
-                    return 130
-                print(f"hunt world: error: agents {sorted(set(ids) - proc.alive)} (or the coordinator) did not show up in {args.start_timeout:.0f} s", flush=True)
-                return 1
-            summary = proc.run(stopper)
-            print(json.dumps(summary, separators=(",", ":")), flush=True)
+            time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
+            proc = WorldProcess(session, Keys(args.prefix), scenario, source, args.lockstep, args.hold, time_limit)
+            try:
+                extra = [Keys(args.prefix).alive_coordinator] if args.wait_coordinator else []
+                if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
+                    if stopper.stopped:
+                        return 130
+                    print(f"hunt world: error: agents {sorted(set(ids) - proc.alive)} (or the coordinator) did not show up in {args.start_timeout:.0f} s", file=sys.stderr, flush=True)
+                    return 1
+                summary = proc.run(stopper)
+                print(json.dumps(summary, separators=(",", ":")), flush=True)
+            finally:
+                proc.close()
         finally:
-            proc.close()
+            session.close()
     finally:
-        session.close()
+        if hasattr(source, "close"):
+            source.close()
     return 0

@@ -1,0 +1,241 @@
+"""The world from motion capture: the same members as the simulator (`state`, `step`, membership), so the
+world process, the agents and everything downstream do not know which one runs.
+
+A reader thread takes every frame of `motioncapture` (rigid bodies by name); `Tracker` turns positions into
+velocities and accelerations (finite differences through a first-order low-pass, `SMOOTHING`) - the mocap
+gives no velocities. A hunting robot's or the target's body that is missing or has not moved in the frames
+for `STALE_S` is a warning and a stale world state (agents hover); it never stops the world.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from world.messages import WorldState
+from world.robots import RobotConfig
+
+log = logging.getLogger("hunt")
+MOCAP_TYPES = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
+STALE_S = 0.2  # s without a fresh frame of a needed body: stale
+SMOOTHING = 0.3  # low-pass weight of each new finite difference
+
+
+class Tracker:
+    """One rigid body: the latest position, and velocity and acceleration estimated from successive frames."""
+
+    def __init__(self) -> None:
+        self.p: np.ndarray | None = None
+        self.q = np.array([0.0, 0.0, 0.0, 1.0])  # qx, qy, qz, qw
+        self.v = np.zeros(3)
+        self.a = np.zeros(3)
+        self.t = -np.inf
+
+    def update(self, p, q, t: float) -> None:
+        p = np.asarray(p, dtype=float)
+        if self.p is not None and t > self.t:
+            dt = t - self.t
+            v = (p - self.p) / dt
+            v_new = self.v + SMOOTHING * (v - self.v)
+            self.a = self.a + SMOOTHING * ((v_new - self.v) / dt - self.a)
+            self.v = v_new
+        self.p, self.q, self.t = p, np.asarray(q, dtype=float), t
+
+
+def _read_frames(mocap_type: str, options: dict, conn) -> None:
+    """In its own process (libmotioncapture holds the GIL while it connects and waits): frames to the pipe."""
+    import signal
+
+    import motioncapture
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the world stops this process itself
+    try:
+        mc = motioncapture.connect(mocap_type, options)
+    except Exception as exc:
+        conn.send(("error", str(exc)))
+        return
+    conn.send(("connected", None))
+    while True:
+        try:
+            mc.waitForNextFrame()
+            frame = {n: (tuple(map(float, b.position)), (b.rotation.x, b.rotation.y, b.rotation.z, b.rotation.w))
+                     for n, b in mc.rigidBodies.items()}
+            conn.send(("frame", frame))
+        except (BrokenPipeError, EOFError):
+            return
+        except Exception as exc:
+            conn.send(("warning", str(exc)))
+            time.sleep(0.1)
+
+
+class MocapReader:
+    """Frames from a `motioncapture` connection in a child process; a thread here keeps the latest
+    (position, quaternion, arrival time) per body. Connecting is bounded by `connect_timeout`."""
+
+    def __init__(self, mocap_type: str, options: dict[str, str], clock=time.monotonic, connect_timeout: float = 10.0) -> None:
+        import multiprocessing as mp
+
+        if mocap_type not in MOCAP_TYPES:
+            raise ValueError(f"unknown motion capture type {mocap_type!r} (known: {', '.join(MOCAP_TYPES)})")
+        self.clock = clock
+        self.trackers: dict[str, Tracker] = {}
+        self.frames = 0
+        self._lock = threading.Lock()
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_read_frames, args=(mocap_type, dict(options), child), daemon=True)
+        self._proc.start()
+        child.close()
+        if not self._conn.poll(connect_timeout):
+            self.close()
+            where = options.get("hostname", "")
+            raise ValueError(f"no answer from the {mocap_type} motion capture{' at ' + where if where else ''} in {connect_timeout:.0f} s")
+        kind, what = self._conn.recv()
+        if kind == "error":
+            self.close()
+            raise ValueError(f"cannot connect to {mocap_type} motion capture: {what}")
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                kind, what = self._conn.recv()
+            except (EOFError, OSError):
+                return
+            if kind == "warning":
+                log.warning("motion capture: %s", what)
+                continue
+            now = self.clock()
+            with self._lock:
+                self.frames += 1
+                for name, (p, q) in what.items():
+                    self.trackers.setdefault(name, Tracker()).update(p, q, now)
+
+    def snapshot(self) -> dict[str, tuple]:
+        with self._lock:
+            return {n: (t.p.copy(), t.v.copy(), t.a.copy(), t.q.copy(), t.t) for n, t in self.trackers.items() if t.p is not None}
+
+    def close(self) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(2.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join()
+        self._conn.close()
+
+
+def mock_bodies(config: RobotConfig) -> str:
+    """`rigid_bodies` for the mock backend from the config: robots at their starts and the target in the
+    middle, obstacles on a circle around it (x, y, z, qw, qx, qy, qz)."""
+    w, h = config.arena
+    parts = [f"{r.body}({r.start[0]},{r.start[1]},{config.height},1,0,0,0)" for r in config.robots]
+    parts.append(f"{config.target.body}({w / 2},{h / 2},{config.height},1,0,0,0)")
+    for k, o in enumerate(config.obstacles):
+        a = 2 * np.pi * (k + 0.5) / max(len(config.obstacles), 1)
+        parts.append(f"{o.body}({w / 2 + 0.3 * w * np.cos(a):.3f},{h / 2 + 0.3 * h * np.sin(a):.3f},0,1,0,0,0)")
+    return ";".join(parts)
+
+
+class MocapSource:
+    def __init__(self, config: RobotConfig, reader, dt: float = 0.1, clock=time.monotonic) -> None:
+        self.config, self.reader, self.dt, self.clock = config, reader, dt, clock
+        self.scenario = config.scenario()
+        self.robots = sorted(config.robots, key=lambda r: r.agent_id)
+        self.hunting = {r.agent_id: True for r in self.robots}
+        self.tick = 0
+        self._basis: tuple | None = None
+        self._warned: set[str] = set()
+
+    @property
+    def time(self) -> float:
+        return self.tick * self.dt
+
+    def _body(self, snap: dict, name: str, now: float, needed: bool):
+        b = snap.get(name)
+        fresh = b is not None and now - b[4] <= STALE_S
+        if needed and not fresh and name not in self._warned:
+            self._warned.add(name)
+            log.warning("rigid body %r %s: the world is stale, agents hover", name, "missing" if b is None else "not tracked")
+        if fresh and name in self._warned:
+            self._warned.discard(name)
+            log.warning("rigid body %r tracked again", name)
+        return b, fresh
+
+    def state(self) -> WorldState:
+        snap, now = self.reader.snapshot(), self.clock()
+        stale = False
+        t, ok = self._body(snap, self.config.target.body, now, True)
+        stale |= not ok
+        zeros = np.zeros(3)
+        tp, tv, ta = (t[0], t[1], t[2]) if t is not None else (np.array([*np.divide(self.config.arena, 2), 0.0]), zeros, zeros)
+        ids, states, idle = [], [], []
+        for r in self.robots:
+            b, ok = self._body(snap, r.body, now, self.hunting[r.agent_id])
+            if b is None:
+                stale |= self.hunting[r.agent_id]
+                continue
+            row = np.array([b[0][0], b[0][1], b[1][0], b[1][1], b[2][0], b[2][1]])
+            if self.hunting[r.agent_id]:
+                stale |= not ok
+                ids.append(r.agent_id)
+                states.append(row)
+            else:
+                idle.append(row)
+        obs_p, obs_v, obs_r = [], [], []
+        for o in self.config.obstacles:
+            b, ok = self._body(snap, o.body, now, False)
+            if b is not None:
+                obs_p.append(b[0][0:2])
+                obs_v.append(b[1][0:2])
+                obs_r.append(o.radius)
+        for row in idle:  # a robot without its agent is an obstacle to the others
+            obs_p.append(row[0:2])
+            obs_v.append(row[2:4])
+            obs_r.append(self.config.agent_radius)
+        states = np.array(states).reshape(-1, 6)
+        members = tuple(ids)
+        if self._basis is None or self._basis[0] != members:
+            self._basis = (members, self.tick, states[:, 0:2].copy(), np.asarray(tp[0:2], dtype=float).copy())
+        return WorldState(
+            tick=self.tick, time=self.time, arena=tuple(self.config.arena), ring=self.scenario.ring,
+            target_position=np.asarray(tp[0:2], dtype=float), target_velocity=np.asarray(tv[0:2], dtype=float),
+            target_acceleration=np.asarray(ta[0:2], dtype=float),
+            obstacle_positions=np.array(obs_p).reshape(-1, 2), obstacle_velocities=np.array(obs_v).reshape(-1, 2),
+            obstacle_radii=np.array(obs_r, dtype=float), agent_ids=np.array(ids, dtype=np.int64), agent_states=states,
+            agent_radii=np.full(len(ids), self.config.agent_radius), stale=stale,
+            basis_tick=self._basis[1], basis_agent_positions=self._basis[2], basis_target_position=self._basis[3],
+        )
+
+    def step(self, setpoints: dict, hover: frozenset = frozenset()) -> WorldState:
+        """The drones are real: the setpoints went to them through the radio; here time moves on."""
+        self.tick += 1
+        return self.state()
+
+    def poses(self) -> dict[str, list]:
+        """Every tracked body's pose (x, y, z, qx, qy, qz, qw), for the radio bridge's extpos."""
+        return {n: [*map(float, b[0]), *map(float, b[3])] for n, b in self.reader.snapshot().items()}
+
+    def has_agent(self, agent_id: int) -> bool:
+        return agent_id in self.hunting
+
+    def is_hunting(self, agent_id: int) -> bool:
+        return self.hunting.get(agent_id, False)
+
+    def set_hunting(self, agent_id: int, hunting: bool) -> None:
+        if agent_id in self.hunting:
+            self.hunting[agent_id] = hunting
+
+    def add_agent(self, agent_id: int, position) -> None:
+        if agent_id not in self.hunting:
+            log.warning("agent %d has no robot in %s: ignored", agent_id, self.config.source)
+            self.hunting[agent_id] = False  # remembered, so the warning comes once
+            return
+        self.hunting[agent_id] = True
+
+    def close(self) -> None:
+        self.reader.close()
