@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--realtime", action="store_true", help="distributed: the world ticks on the wall clock (the default)")
     sim.add_argument("--inject", action="append", default=[], metavar="FAULT",
                      help="distributed: a fault, e.g. kill:agent:2@5s, stop:agent:1@4s+2s, kill:coordinator@6s; repeatable")
+    sim.add_argument("--external-agent", type=int, action="append", default=[], metavar="I",
+                     help="distributed: agent I runs elsewhere (hunt agent --id I --connect ...); the world waits for it")
     sim.add_argument("--record", metavar="FILE.mcap", help="distributed: record every message to MCAP (hunt record)")
     _process_args(sim)
 
@@ -126,6 +128,17 @@ def build_parser() -> argparse.ArgumentParser:
     radio.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="commands per second per drone (default 10)")
     _process_args(radio)
 
+    acl = sub.add_parser("acl", help="Zenoh configs with passwords and access control (and TLS) for a real swarm")
+    acl.add_argument("--agents", type=int, required=True, metavar="N")
+    acl.add_argument("--out", required=True, metavar="DIR")
+    acl.add_argument("--prefix", default="hunt", metavar="KEY")
+    acl.add_argument("--host", default="127.0.0.1", metavar="H", help="the router's address as the others reach it")
+    acl.add_argument("--port", type=int, default=7447)
+    acl.add_argument("--tls", action="store_true", help="TLS between hosts: a CA and the router's certificate (openssl)")
+
+    rtr = sub.add_parser("router", help="a Zenoh router (e.g. with the access control of hunt acl)")
+    _process_args(rtr)
+
     agent = sub.add_parser("agent", help="one agent: encirclement, beta, planning, setpoints")
     agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
     agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
@@ -152,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_process(args)
         if args.command == "plot":
             return cmd_plot(args)
+        if args.command == "acl":
+            from tools.acl import run
+
+            return run(args)
+        if args.command == "router":
+            return cmd_router(args)
     except ScenarioError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -330,6 +349,25 @@ def describe(s: dict) -> str:
 
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.2f} m"
+
+
+def cmd_router(args) -> int:
+    from tools.net import NetError, Stopper, open_session, setup_logging
+
+    setup_logging("router", args.verbose)
+    stopper = Stopper()
+    try:
+        session = open_session(args, mode="router")
+    except NetError as exc:
+        print(f"hunt router: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        print("router running; Ctrl-C stops it", flush=True)
+        while not stopper.wait(0.5):
+            pass
+    finally:
+        session.close()
+    return 0
 
 
 def cmd_plot(args) -> int:

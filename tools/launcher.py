@@ -108,8 +108,10 @@ class Swarm:
         clock = ["--lockstep"] if a.lockstep else []
         self.spawn("coordinator", clock)
         for i in range(len(self.scenario.agents)):
-            self.spawn(f"agent:{i}", self.agent_flags(i))
+            if i not in a.external_agent:
+                self.spawn(f"agent:{i}", self.agent_flags(i))
         self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
+                             "--start-timeout", "60" if a.external_agent else "30",
                              "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
         self._sub = self.session.declare_subscriber(Keys(a.prefix).world_state, self._on_world)
 

@@ -33,6 +33,7 @@ from world.sim import Simulator, spawn_point
 
 log = logging.getLogger("hunt")
 SUMMARY_SCHEMA = "hunt.summary/1"
+GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
 POSES_SCHEMA = "hunt.poses/1"  # {tick, bodies: {name: [x, y, z, qx, qy, qz, qw]}}: mocap poses for the radio's extpos
 
 
@@ -55,6 +56,7 @@ class WorldProcess:
         self.deadline_misses = 0
         self.late = 0
         self.membership: list[dict] = []
+        self.aborted: str | None = None
         self._pub = session.declare_publisher(keys.world_state)
         self._entities = [
             self._pub,
@@ -127,6 +129,7 @@ class WorldProcess:
         self.referee.start(world)
         started = time.monotonic()
         t0 = started
+        timeouts = 0
         while not self.referee.over and not stopper.stopped:
             self._membership(world.time)
             world = src.state()
@@ -145,6 +148,14 @@ class WorldProcess:
                     answers = dict(self._answers)
                 if not ok:
                     log.warning("tick %d: no setpoint from agents %s in %.0f s", world.tick, sorted(hunting - set(answers)), self.answer_timeout)
+                    timeouts += 1
+                    if timeouts >= GIVE_UP_AFTER:
+                        self.aborted = (f"agents {sorted(hunting - set(answers))} are alive but sent no setpoint for {GIVE_UP_AFTER} ticks "
+                                        "(access control, or a one-way network?)")
+                        log.error("%s: the episode ends", self.aborted)
+                        break
+                else:
+                    timeouts = 0
             else:
                 due = t0 + (world.tick + 1) * self.dt
                 stopper.wait(max(0.0, due - time.monotonic()))
@@ -167,6 +178,7 @@ class WorldProcess:
             dropped_messages=self.drops.count,
             membership=self.membership,
             interrupted=bool(stopper.stopped),
+            aborted=self.aborted,
         )
         self.session.put(self.keys.world_summary, msgpack.packb({"schema": SUMMARY_SCHEMA, **summary}, use_bin_type=True))
         return summary

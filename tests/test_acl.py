@@ -1,0 +1,94 @@
+"""Who may command a drone: the configurations of `hunt acl` (passwords, access control, TLS) on a real router."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+
+import msgpack
+import pytest
+import zenoh
+
+from agent.messages import Setpoint
+from tests.test_distributed import HUNT, ROOT, leftovers
+from tools.acl import generate
+
+
+def open_cfg(path: str, **extra):
+    conf = zenoh.Config.from_file(path)
+    for k, v in extra.items():
+        conf.insert_json5(k, v)
+    return zenoh.open(conf)
+
+
+@pytest.mark.parametrize("tls", [False, True])
+def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answers(tmp_path, tls):
+    port = 17400 + (7 if tls else 3) + (hash(str(tmp_path)) % 300)
+    files = generate(str(tmp_path), 2, prefix="hunt", host="127.0.0.1", port=port, tls=tls)
+    router = open_cfg(files[0])
+    try:
+        world = open_cfg(str(tmp_path / "world.json5"))
+        heard = []
+        sub = world.declare_subscriber("hunt/agent/*/setpoint", lambda s: heard.append(Setpoint.unpack(s.payload.to_bytes())))
+        agent0 = open_cfg(str(tmp_path / "agent-0.json5"))
+        agent1 = open_cfg(str(tmp_path / "agent-1.json5"))
+        radio = open_cfg(str(tmp_path / "radio.json5"))
+        coord = open_cfg(str(tmp_path / "coordinator.json5"))
+        q = coord.declare_queryable("hunt/coordinator/turn", lambda query: query.reply(query.key_expr, b"granted"))
+        fake_coord = agent0.declare_queryable("hunt/coordinator/claim", lambda query: query.reply(query.key_expr, b"forged"))
+        time.sleep(0.5)
+        agent0.put("hunt/agent/0/setpoint", Setpoint(0, 1, 2.0, 3.0, 0.0, 1.0).pack())
+        agent0.put("hunt/agent/1/setpoint", Setpoint(1, 1, 9.0, 9.0, 0.0, 1.0).pack())  # not its drone
+        radio.put("hunt/agent/0/setpoint", Setpoint(0, 1, 15.0, 15.0, 0.0, 1.0).pack())  # listens only
+        time.sleep(0.5)
+        assert [(s.agent_id, s.roll) for s in heard] == [(0, 2.0)]
+        answers = [r.ok.payload.to_bytes() for r in agent0.get("hunt/coordinator/turn", timeout=2.0) if r.ok]
+        assert answers == [b"granted"]
+        forged = [r for r in agent1.get("hunt/coordinator/claim", timeout=1.0) if r.ok]
+        assert forged == []  # an agent cannot pose as the coordinator
+        with pytest.raises(Exception):  # a stranger with a made-up password is not let in
+            bad = json.loads((tmp_path / "agent-1.json5").read_text())
+            bad["transport"]["auth"]["usrpwd"]["password"] = "guess"
+            (tmp_path / "bad.json5").write_text(json.dumps(bad))
+            open_cfg(str(tmp_path / "bad.json5"))
+        for s in (sub, q, fake_coord):
+            s.undeclare()
+        for s in (radio, coord, agent1, agent0, world):
+            s.close()
+    finally:
+        router.close()
+
+
+def test_acl_cli_writes_one_config_per_role(tmp_path):
+    p = subprocess.run(HUNT + ["acl", "--agents", "3", "--out", str(tmp_path / "z")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    names = sorted(f.name for f in (tmp_path / "z").iterdir())
+    assert {"router.json5", "world.json5", "coordinator.json5", "agent-0.json5", "agent-2.json5", "radio.json5", "users.txt"} <= set(names)
+    assert oct((tmp_path / "z" / "users.txt").stat().st_mode)[-3:] == "600"
+
+
+@pytest.mark.slow
+def test_a_whole_hunt_runs_through_the_access_controlled_router(tmp_path):
+    port = 17800 + hash(str(tmp_path)) % 150
+    generate(str(tmp_path), 2, prefix="hunt", port=port)
+    cfg = lambda role: ["--config", str(tmp_path / f"{role}.json5")]
+    procs = [subprocess.Popen(HUNT + ["router", *cfg("router")], cwd=ROOT, stdout=subprocess.DEVNULL)]
+    time.sleep(1.0)
+    procs.append(subprocess.Popen(HUNT + ["coordinator", "--lockstep", *cfg("coordinator")], cwd=ROOT))
+    procs += [subprocess.Popen(HUNT + ["agent", "--id", str(i), "--lockstep", *cfg(f"agent-{i}")], cwd=ROOT) for i in range(2)]
+    world = subprocess.run(HUNT + ["world", "--lockstep", "--agents", "2", "--obstacles", "5", "--seed", "3", "--wait-coordinator",
+                                   *cfg("world")], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.wait(timeout=20)
+    assert world.returncode == 0, world.stderr
+    summary = json.loads(world.stdout.strip().splitlines()[-1])
+    code, ref, _ = _inprocess("--agents", "2", "--obstacles", "5", "--seed", "3")
+    assert summary["captured"] and summary["capture_time"] == ref["capture_time"] and summary["path_length"] == ref["path_length"]
+
+
+def _inprocess(*flags):
+    p = subprocess.run(HUNT + ["sim", "--inprocess", "--json", *flags], capture_output=True, text=True, cwd=ROOT)
+    return p.returncode, json.loads(p.stdout.strip().splitlines()[-1]), p.stderr
