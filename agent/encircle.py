@@ -94,14 +94,13 @@ def polar_errors(
     dphi = wrap(phi - phi_d)
     if math.isfinite(arc_sat):
         dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
-    e = np.stack([
-        r - r_d,
-        r * dphi,
-        rdot,
-        rdot * dphi + r * phidot,
-        rddot,
-        rddot * dphi + 2 * rdot * phidot + r * phiddot,
-    ], axis=1)
+    e = np.empty((len(r), 6))
+    e[:, 0] = r - r_d
+    e[:, 1] = r * dphi
+    e[:, 2] = rdot
+    e[:, 3] = rdot * dphi + r * phidot
+    e[:, 4] = rddot
+    e[:, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
     return e, phi
 
 

@@ -77,12 +77,14 @@ def test_a_whole_hunt_runs_through_the_access_controlled_router(tmp_path):
     time.sleep(1.0)
     procs.append(subprocess.Popen(HUNT + ["coordinator", "--lockstep", *cfg("coordinator")], cwd=ROOT))
     procs += [subprocess.Popen(HUNT + ["agent", "--id", str(i), "--lockstep", *cfg(f"agent-{i}")], cwd=ROOT) for i in range(2)]
-    world = subprocess.run(HUNT + ["world", "--lockstep", "--agents", "2", "--obstacles", "5", "--seed", "3", "--wait-coordinator",
-                                   *cfg("world")], cwd=ROOT, capture_output=True, text=True, timeout=240)
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        p.wait(timeout=20)
+    try:
+        world = subprocess.run(HUNT + ["world", "--lockstep", "--agents", "2", "--obstacles", "5", "--seed", "3", "--wait-coordinator",
+                                       *cfg("world")], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=20)
     assert world.returncode == 0, world.stderr
     summary = json.loads(world.stdout.strip().splitlines()[-1])
     code, ref, _ = _inprocess("--agents", "2", "--obstacles", "5", "--seed", "3")
