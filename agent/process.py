@@ -23,14 +23,21 @@ from tools.net import DropCounter, Keys, Stopper, open_session
 from world.messages import MessageError, WorldState
 
 log = logging.getLogger("hunt")
+SLOW_TURN = 0.05  # s: a planner's turn that took longer than this is a sign of a slow link or coordinator
+PLANNING_BACKOFF = 1.0  # s of encircling (beta + brake filter) after a failed or slow turn
 
 
 class RemoteTable:
     """The `SlotTable` an agent process uses: the coordinator's table through queries and puts."""
 
-    def __init__(self, session, keys: Keys, agent_id: int, timeout: float) -> None:
+    def __init__(self, session, keys: Keys, agent_id: int, timeout: float, confirm_claims: bool = True) -> None:
         self.session, self.keys, self.agent_id, self.timeout = session, keys, agent_id, timeout
+        # Lockstep asks for every claim's answer, as in-process; realtime sends it with its turn's end and
+        # takes it as booked (it was planned around every better-ranked claim during the turn): one round
+        # trip less for a planner.
+        self.confirm_claims = confirm_claims
         self.failed = False  # a query went unanswered this round: plan no more until the coordinator is back
+        self.turn_wait = 0.0  # s the last turn took to come
 
     def begin(self, round_id: int, priority: tuple, members: tuple[int, ...]) -> None:
         self.round, self.priority, self.members = round_id, tuple(priority), members
@@ -57,7 +64,9 @@ class RemoteTable:
 
     def claims(self, round_id: int, before: tuple | None = None):
         if self.granted is None:
+            asked = time.monotonic()
             grant = self._ask(self.keys.turn, self._op("turn"))
+            self.turn_wait = time.monotonic() - asked
             self.granted = grant.claims if grant is not None and grant.ok else ()
             if grant is None or not grant.ok:
                 self.failed = True
@@ -68,6 +77,9 @@ class RemoteTable:
             self.claims(round_id)
         if self.failed:
             return False
+        if not self.confirm_claims:
+            self.session.put(self.keys.claim_op(self.agent_id), self._op("claim", cells).pack())
+            return True
         grant = self._ask(self.keys.claim, self._op("claim", cells))
         return bool(grant is not None and grant.ok)
 
@@ -96,12 +108,15 @@ class NoTable:
 
 
 class AgentProcess:
-    def __init__(self, session, keys: Keys, agent_id: int, params: Params, stale_after: float, query_timeout: float) -> None:
+    def __init__(self, session, keys: Keys, agent_id: int, params: Params, stale_after: float, query_timeout: float,
+                 lockstep: bool = False) -> None:
         self.session, self.keys, self.agent_id = session, keys, agent_id
         self.params = params
         self.stale_after = stale_after
         self.hunter = Hunter(agent_id, params)
-        self.table = RemoteTable(session, keys, agent_id, query_timeout)
+        self.table = RemoteTable(session, keys, agent_id, query_timeout, confirm_claims=lockstep)
+        self.lockstep = lockstep
+        self.no_planning_until = 0.0  # realtime: the coordinator was too slow to wait for; encircle until then
         self.drops = DropCounter()
         self._latest: WorldState | None = None
         self._new = threading.Condition()
@@ -170,12 +185,22 @@ class AgentProcess:
         started = time.perf_counter()
         if self.agent_id not in set(world.agent_ids.tolist()):
             return  # not hunting in this state (joining, or the world took it for gone)
-        planning = self.coordinator_alive
+        planning = self.coordinator_alive and (self.lockstep or time.monotonic() >= self.no_planning_until)
         intent = self.hunter.prepare(world, planning=planning)
         table = self.table if planning else NoTable()
         if planning:
             self.table.begin(world.tick, intent.priority, tuple(int(a) for a in world.agent_ids))
         sp = self.hunter.command(world, intent, table)
+        if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
+            # The table came too late to be useful: no planning for a while (beta and the brake filter guard);
+            # this tick's input is the encirclement law's, not a stop.
+            self.no_planning_until = time.monotonic() + PLANNING_BACKOFF
+            if self.table.failed:
+                self.table.finish()
+                intent = self.hunter.prepare(world, planning=False)
+                table = NoTable()
+                planning = False
+                sp = self.hunter.command(world, intent, table)
         self._pub.put(sp.pack())
         self.hunter.claim(world, intent, table)
         if planning:
@@ -240,7 +265,7 @@ def run(args, params: Params) -> int:
     warm_up(args.id, params)
     session = open_session(args)
     try:
-        proc = AgentProcess(session, Keys(args.prefix), args.id, params, args.stale_after, args.query_timeout / 1e3)
+        proc = AgentProcess(session, Keys(args.prefix), args.id, params, args.stale_after, args.query_timeout / 1e3, args.lockstep)
         try:
             proc.run(stopper)
         finally:

@@ -88,6 +88,8 @@ class Coordinator:
 
     def _answer(self, answers: list) -> None:
         for query, grant in answers:
+            if query is None:
+                continue
             try:
                 if grant is None:
                     query.reply_err(b"malformed claim message")

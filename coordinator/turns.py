@@ -94,7 +94,11 @@ class Rounds:
             if op.op == "turn":
                 out.append((token, Grant(self.round, True, tuple(self.table.claims(self.round)))))
             elif op.op == "claim":
-                out.append((token, Grant(self.round, self.table.claim(self.round, agent, op.priority, cells))))
+                booked = self.table.claim(self.round, agent, op.priority, cells)
+                if token is not None:
+                    out.append((token, Grant(self.round, booked)))
+                elif not booked:
+                    self.refused += 1  # a claim sent without waiting for the answer, and refused: counted
             else:
                 if op.op == "prefix" and len(cells):
                     self.table.claim_prefix(self.round, agent, op.priority, cells)

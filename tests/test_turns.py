@@ -85,3 +85,13 @@ def test_claim_message_rejects_garbage():
     assert Grant.unpack(Grant(3, True, ()).pack()) == Grant(3, True, ())
     with pytest.raises(Exception):
         Grant.unpack(b"\x00")
+
+
+def test_a_claim_sent_as_a_put_is_booked_in_turn_without_an_answer():
+    r = Rounds()
+    r.handle(op("prefix", 0, 0, path(3)))
+    r.handle(op("prefix", 1, 0, path(6)))
+    r.handle(op("turn", 2, 1), token="q")
+    assert r.handle(op("claim", 2, 1, path(8))) == []  # no token: nothing to answer
+    r.handle(op("done", 2, 1))
+    assert sorted(c.agent_id for c in r.table.claims(7)) == [0, 1, 2]
