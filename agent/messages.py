@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import msgpack
 
 SCHEMA = "hunt.setpoint/1"
-MODES = ("encircle", "plan", "beta", "hover")
+MODES = ("encircle", "plan", "beta", "hover", "orca")  # "orca": the baseline (agent/orca.py)
 
 
 class MessageError(ValueError):

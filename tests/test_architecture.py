@@ -7,7 +7,7 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CORE = [
     "agent/dynamics.py", "agent/lqr.py", "agent/encircle.py", "agent/avoidance.py", "agent/costgrid.py",
-    "agent/planner.py", "agent/tracking.py", "agent/hunter.py", "agent/params.py", "agent/limits.py",
+    "agent/planner.py", "agent/tracking.py", "agent/hunter.py", "agent/params.py", "agent/limits.py", "agent/orca.py",
     "coordinator/table.py", "world/sim.py", "world/scoring.py",
 ]
 IO_MODULES = {"zenoh", "cflib", "time", "socket", "subprocess", "threading", "mcap", "motioncapture", "os", "io"}

@@ -108,17 +108,14 @@ def cmd_sim(args, parser) -> int:
     if not args.inprocess:
         print("hunt: error: the distributed launcher is not there yet; run with --inprocess", file=sys.stderr)
         return EXIT_USAGE
-    if args.method == "orca":
-        print("hunt: error: --method orca is not there yet (the benchmark issue adds it)", file=sys.stderr)
-        return EXIT_USAGE
-    from tools.episode import run_mpc
+    from tools.episode import run_mpc, run_orca
 
     if args.plot and not _writable(args.plot):
         print(f"hunt: error: cannot write {args.plot}: its folder does not exist or is not writable", file=sys.stderr)
         return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
-    episode = run_mpc(scenario, params, hold=args.hold)
+    episode = (run_orca if args.method == "orca" else run_mpc)(scenario, params, hold=args.hold)
     summary = episode.summary
     if args.plot:
         from tools.plot import plot_episode

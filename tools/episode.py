@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 
 from agent.hunter import ForecastCache, Hunter
+from agent.orca import OrcaParams, OrcaSwarm
 from agent.params import Params
 from coordinator.table import ReservationTable
 from world.scenario import Scenario
@@ -43,27 +44,53 @@ class Episode:
 
 def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None) -> Episode:
     """Run until capture (plus `hold` seconds, to see the ring kept) or the time limit."""
-    limit = scenario.time_limit if time_limit is None else time_limit
-    sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
-    scorer = Scorer()
-    trace = Trace()
     cache = ForecastCache()
     table = ReservationTable()
-    world = sim.state()
-    hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
-    scorer.update(world)
-    mode_ticks: dict[str, int] = {}
-    held_ticks = held_in_ring = 0
-    started = wallclock.perf_counter()
-    while world.time < limit - 1e-9:
+    hunters: list[Hunter] = []
+
+    def decide(world):
+        if not hunters:
+            hunters.extend(Hunter(int(a), params, cache) for a in world.agent_ids)
         intents = [(h, h.prepare(world)) for h in hunters]
         intents.sort(key=lambda hi: hi[1].priority)
         setpoints = {}
         for h, intent in intents:
-            sp = h.act(world, intent, table)
-            setpoints[h.agent_id] = sp
-            mode_ticks[sp.mode] = mode_ticks.get(sp.mode, 0) + 1
-        trace.add(world, [setpoints[h.agent_id].mode for h in hunters])
+            setpoints[h.agent_id] = h.act(world, intent, table)
+        return {h.agent_id: setpoints[h.agent_id] for h in hunters}
+
+    return _run(scenario, params, decide, "mpc", hold, time_limit)
+
+
+def run_orca(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None,
+             orca: OrcaParams = OrcaParams()) -> Episode:
+    """The ORCA baseline (agent/orca.py) on the same world, setpoints and scoring as `run_mpc`."""
+    swarm: list[OrcaSwarm] = []
+
+    def decide(world):
+        if not swarm:
+            swarm.append(OrcaSwarm(world, params, orca))
+        return swarm[0].step(world)
+
+    return _run(scenario, params, decide, "orca", hold, time_limit)
+
+
+def _run(scenario: Scenario, params: Params, decide, method: str, hold: float, time_limit: float | None) -> Episode:
+    """The loop both methods share; `decide(world)` gives one setpoint per agent id, in agent order."""
+    limit = scenario.time_limit if time_limit is None else time_limit
+    started = wallclock.perf_counter()
+    sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
+    scorer = Scorer()
+    trace = Trace()
+    world = sim.state()
+    scorer.update(world)
+    mode_ticks: dict[str, int] = {}
+    held_ticks = held_in_ring = 0
+    while world.time < limit - 1e-9:
+        setpoints = decide(world)
+        modes = [sp.mode for sp in setpoints.values()]
+        for m in modes:
+            mode_ticks[m] = mode_ticks.get(m, 0) + 1
+        trace.add(world, modes)
         world = sim.step(setpoints)
         scorer.update(world)
         if scorer.capture_time is not None:
@@ -77,7 +104,7 @@ def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, ti
     summary.update(
         agents=len(scenario.agents),
         obstacles=len(scenario.obstacles),
-        method="mpc",
+        method=method,
         seed=scenario.seed,
         scenario=scenario.name,
         sim_time=round(world.time, 6),
