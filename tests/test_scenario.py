@@ -12,6 +12,7 @@ import pytest
 from world.scenario import (
     AGENT_RADIUS,
     ARENA,
+    DEFAULT_MIN_GAP,
     TIME_LIMITS,
     Obstacle,
     Scenario,
@@ -103,7 +104,7 @@ def _check_rules(s: Scenario, kind: str, n: int, min_gap: float | None) -> None:
 
 def test_generated_rules_hold(generated):
     for (kind, n, seed), s in generated.items():
-        _check_rules(s, kind, n, 0.3)
+        _check_rules(s, kind, n, DEFAULT_MIN_GAP)
     speeds = [math.hypot(*o.velocity) for (kind, _, _), s in generated.items() if kind == "moving" for o in s.obstacles]
     assert max(speeds) > 0.4 and min(speeds) < 0.1  # speeds really spread over [0, 0.5]
 
@@ -139,7 +140,7 @@ def test_generate_errors():
     with pytest.raises(ScenarioError, match="n_agents"):
         generate("static", 10, n_agents=0)
     with pytest.raises(ScenarioError, match="obstacles: no feasible set"):
-        generate("static", 150, seed=0)
+        generate("static", 150, seed=0, min_gap=0.3)  # 150 do not fit with a 0.3 m gap
 
 
 # --- feasibility ----------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from world.scenario import ScenarioError
+from world.scenario import DEFAULT_MIN_GAP, ScenarioError
 
 EXIT_USAGE = 2
 
@@ -17,8 +17,8 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agents", type=int, default=5, metavar="N", help="number of agents (default 5)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="scenario seed (default 0)")
     p.add_argument(
-        "--min-gap", type=_gap, default=0.3, metavar="METRES",
-        help="least surface gap between generated obstacles; 'none' lets them touch (default 0.3)",
+        "--min-gap", type=_gap, default=DEFAULT_MIN_GAP, metavar="METRES",
+        help=f"least surface gap between generated obstacles; 'none' lets them overlap (default {DEFAULT_MIN_GAP})",
     )
 
 
@@ -58,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenario", help="write a generated scenario as TOML")
     _scenario_args(scen)
     scen.add_argument("--out", required=True, metavar="F.toml")
+
+    from tools import bench
+
+    bench.add_arguments(sub.add_parser("bench", help="the paper's Tables I and II: MPC against ORCA over many episodes"))
     return parser
 
 
@@ -69,6 +73,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sim(args, parser)
         if args.command == "scenario":
             return cmd_scenario(args)
+        if args.command == "bench":
+            from tools import bench
+
+            return bench.run(args)
     except ScenarioError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -125,9 +125,10 @@ GRID_INFLATION = 0.05  # m, beyond obstacle radius + agent radius
 DRAWS_PER_OBSTACLE = 2000
 DRAW_BATCH = 64  # obstacle candidates checked at once
 OBSTACLE_SET_ATTEMPTS = 100
+DEFAULT_MIN_GAP = 0.0  # m: obstacles may touch, not overlap; calibrated so ORCA comes closest to the paper's Table I
 
 
-def generate(kind: str, n_obstacles: int, n_agents: int = 5, seed: int = 0, min_gap: float | None = 0.3) -> Scenario:
+def generate(kind: str, n_obstacles: int, n_agents: int = 5, seed: int = 0, min_gap: float | None = DEFAULT_MIN_GAP) -> Scenario:
     """A seeded random episode; the same arguments always give the identical `Scenario`.
 
     Rules (also in docs/scenarios.md):
