@@ -1,0 +1,177 @@
+"""hunt bench and the ORCA baseline: small benches write well-formed rows, the same seed gives the same rows,
+ORCA captures in the open and goes round an obstacle, bad input is one error line before anything runs."""
+
+import csv
+import json
+import math
+
+import pytest
+
+from agent.orca import OrcaSwarm, circumscribed_polygon
+from tools import bench, paper
+from tools.cli import main
+from tools.episode import run_mpc, run_orca
+from world import scenario as sc
+from world.sim import Simulator
+
+SMALL = ["bench", "--scenario", "static", "--obstacles", "10", "--episodes", "2", "--method", "mpc,orca"]
+
+
+def _rows(path):
+    return json.loads(path.read_text())
+
+
+def _without_wall_time(rows):
+    return [{k: v for k, v in r.items() if k not in bench.WALL_TIME_FIELDS} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def small_bench(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bench")
+    assert main(SMALL + ["--workers", "1", "--json", str(d / "a.json"), "--csv", str(d / "a.csv"), "--log", str(d / "a.jsonl")]) == 0
+    return d
+
+
+def test_small_bench_writes_well_formed_rows(small_bench):
+    rows = _rows(small_bench / "a.json")
+    assert [(r["scenario"], r["obstacles"], r["method"]) for r in rows] == [("static", 10, "mpc"), ("static", 10, "orca")]
+    for r in rows:
+        assert set(r) == set(bench.ROW_FIELDS)
+        assert r["episodes"] == 2 and 0 <= r["success_rate"] <= 1
+        assert r["collisions"] == r["collisions_agent"] + r["collisions_obstacle"] + r["collisions_wall"]
+        if r["success_rate"] > 0:
+            assert r["capture_time_mean"] > 0 and r["capture_time_std"] >= 0 and r["path_length_mean"] > 0
+        assert r["min_agent_separation"] > 0 and r["min_gap"] == sc.DEFAULT_MIN_GAP
+    with open(small_bench / "a.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == 2 and list(table[0]) == list(bench.ROW_FIELDS)
+    for r, c in zip(rows, table):
+        assert c["method"] == r["method"] and float(c["success_rate"]) == r["success_rate"]
+        assert int(c["collisions"]) == r["collisions"]
+    episodes = [json.loads(line) for line in (small_bench / "a.jsonl").read_text().splitlines()]
+    assert sorted((e["method"], e["seed"]) for e in episodes) == [("mpc", 0), ("mpc", 1), ("orca", 0), ("orca", 1)]
+
+
+def test_same_seed_same_rows_whatever_the_worker_count(small_bench, tmp_path):
+    assert main(SMALL + ["--workers", "2", "--json", str(tmp_path / "b.json")]) == 0
+    assert _without_wall_time(_rows(tmp_path / "b.json")) == _without_wall_time(_rows(small_bench / "a.json"))
+
+
+def test_episode_k_is_the_same_scenario_for_both_methods(small_bench):
+    episodes = [json.loads(line) for line in (small_bench / "a.jsonl").read_text().splitlines()]
+    names = {(e["method"], e["seed"]): e["scenario"] for e in episodes}
+    assert names[("mpc", 0)] == names[("orca", 0)] == "static-10-s0"
+    assert names[("mpc", 1)] == names[("orca", 1)] == "static-10-s1"
+
+
+def test_another_seed_gives_other_rows(small_bench, tmp_path):
+    assert main(SMALL[:-2] + ["--method", "orca", "--seed", "5", "--workers", "1", "--json", str(tmp_path / "c.json")]) == 0
+    orca = [r for r in _rows(small_bench / "a.json") if r["method"] == "orca"]
+    assert _without_wall_time(_rows(tmp_path / "c.json")) != _without_wall_time(orca)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_orca_captures_without_obstacles(seed):
+    s = run_orca(sc.generate("static", 0, 5, seed)).summary
+    assert s["captured"] and s["method"] == "orca" and s["collisions"] == 0
+    assert s["capture_time"] < 15
+
+
+def test_orca_goes_round_a_static_obstacle_and_past_a_moving_one():
+    one = sc.Obstacle(position=(7.5, 7.5), radius=0.8)
+    base = dict(arena=(15.0, 15.0), target=sc.Target(position=(12.0, 7.5)), agents=((3.0, 7.5),), ring=sc.ring_for(1))
+    straight = run_orca(sc.Scenario(**base, obstacles=()))
+    blocked = run_orca(sc.Scenario(**base, obstacles=(one,)))
+    assert straight.summary["captured"] and blocked.summary["captured"]
+    assert blocked.summary["collisions"] == 0 and blocked.summary["min_obstacle_clearance"] > 0
+    assert blocked.summary["path_length"] > straight.summary["path_length"] + 0.1
+    crossing = sc.Obstacle(position=(7.5, 3.0), radius=0.5, velocity=(0.0, 0.5))
+    swarm = OrcaSwarm(Simulator(sc.Scenario(**base, obstacles=(one, crossing))).state())
+    assert list(swarm.moving) == [1] and swarm.count == 2  # the moving one is an RVO2 agent, the still one a polygon
+
+
+def test_circumscribed_polygon_is_counter_clockwise_and_touches_the_circle():
+    pts = circumscribed_polygon((2.0, 3.0), 0.5, 16)
+    area = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1])) / 2
+    assert area > math.pi * 0.5**2  # counter-clockwise, and it covers the circle
+    mid = [((a[0] + b[0]) / 2, (a[1] + b[1]) / 2) for a, b in zip(pts, pts[1:] + pts[:1])]
+    assert all(abs(math.dist(m, (2.0, 3.0)) - 0.5) < 1e-9 for m in mid)
+
+
+def test_orca_and_mpc_fly_the_same_world_and_setpoints():
+    s = sc.generate("static", 10, 5, 3)
+    a, b = run_orca(s, time_limit=2.0), run_mpc(s, time_limit=2.0)
+    assert a.trace.agents[0].tolist() == b.trace.agents[0].tolist()
+    assert set(a.trace.modes[0]) == {"orca"} and a.summary["sim_time"] == b.summary["sim_time"] == 2.0
+
+
+def test_rows_average_over_captured_episodes_only():
+    def summ(seed, captured, t, path, collisions=0):
+        return dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", seed=seed,
+                    captured=captured, capture_time=t, path_length=path, collisions=collisions,
+                    collision_kinds={"agent": collisions, "obstacle": 0, "wall": 0}, min_agent_separation=0.5 + seed,
+                    min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
+
+    (row,) = bench.rows_from([summ(2, False, None, 50.0, 3), summ(0, True, 10.0, 20.0), summ(1, True, 12.0, 30.0)])
+    assert row["episodes"] == 3 and row["success_rate"] == round(2 / 3, 4)
+    assert row["capture_time_mean"] == 11.0 and row["capture_time_std"] == 1.0
+    assert row["path_length_mean"] == 25.0 and row["path_length_std"] == 5.0
+    assert row["collisions"] == 3 and row["episodes_with_collision"] == 1 and row["failed_seeds"] == "2"
+    assert row["min_agent_separation"] == 0.5 and row["min_obstacle_clearance"] == 0.0
+
+
+def test_table_puts_the_papers_numbers_beside_ours():
+    rows = [dict(scenario="static", obstacles=50, method=m, episodes=4, success_rate=0.5, capture_time_mean=10.0,
+                 capture_time_std=1.0, path_length_mean=20.0, path_length_std=2.0, collisions=0, collisions_agent=0,
+                 collisions_obstacle=0, collisions_wall=0, min_gap=0.0) for m in ("mpc", "orca")]
+    rows += [dict(r, scenario="moving") for r in rows]
+    text = bench.table(rows)
+    assert f"| ORCA success % (paper) | {paper.TABLE_I['orca'][50]} |" in text
+    assert "| MPC time s (paper) | 17.8±5.4 |" in text and "| ORCA dist. m (paper) | 25.7±10.6 |" in text
+    assert "| MPC success % (ours) | 50 |" in text
+
+
+def test_interrupt_keeps_what_finished(monkeypatch, tmp_path, capsys):
+    calls = []
+
+    def fake(job):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(job)
+        return run_orca(bench.scenario_of(job)).summary | dict(kind=job["kind"], file=None, min_gap=job["min_gap"])
+
+    monkeypatch.setattr(bench, "run_episode", fake)
+    out = tmp_path / "i.json"
+    assert main(["bench", "--scenario", "static", "--obstacles", "0", "--episodes", "3", "--method", "orca",
+                 "--workers", "1", "--json", str(out)]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    (row,) = _rows(out)
+    assert row["episodes"] == 1
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--obstacles", "10,x"], "--obstacles"),
+    (["--obstacles", "-1"], "--obstacles"),
+    (["--method", "mpc,rrt"], "--method"),
+    (["--scenario", "windy"], "--scenario"),
+    (["--episodes", "0"], "--episodes"),
+    (["--workers", "two"], "--workers"),
+    (["--min-gap", "-0.1"], "--min-gap"),
+    (["--param", "no_such=1"], "--param"),
+    (["--json", "/nonexistent-folder/rows.json"], "--json"),
+    (["--csv", "/nonexistent-folder/rows.csv"], "--csv"),
+    (["--scenario-file", "/nonexistent-folder/s.toml"], "cannot read"),
+])
+def test_bad_input_is_one_error_line_before_anything_runs(extra, message, capsys):
+    assert main(["bench", "--episodes", "1"] + extra) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hunt: error:") and message in err[0], captured.err
+    assert captured.out == ""
+
+
+def test_plot_into_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["bench", "--plot", str(f)]) == 2
+    assert "not a folder" in capsys.readouterr().err
