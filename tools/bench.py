@@ -25,9 +25,9 @@ ROW_FIELDS = (
     "scenario", "obstacles", "method", "episodes", "success_rate", "capture_time_mean", "capture_time_std",
     "path_length_mean", "path_length_std", "collisions", "min_agent_separation", "min_obstacle_clearance",
     "collisions_agent", "collisions_obstacle", "collisions_wall", "episodes_with_collision", "failed_seeds",
-    "min_gap", "wall_time_mean",
+    "min_gap", "wall_time_mean", "cpu_time_mean",
 )
-WALL_TIME_FIELDS = ("wall_time_mean",)
+WALL_TIME_FIELDS = ("wall_time_mean", "cpu_time_mean")  # machine-dependent: the rest is deterministic
 
 
 class BenchError(ValueError):
@@ -180,9 +180,10 @@ def run_episode(job: dict) -> dict:
 
     scenario = scenario_of(job)
     params = Params().with_overrides(job["overrides"])
+    cpu = time.process_time()
     episode = (run_orca if job["method"] == "orca" else run_mpc)(scenario, params)
     s = episode.summary
-    s.update(kind=job["kind"], file=job["file"], min_gap=job["min_gap"])
+    s.update(kind=job["kind"], file=job["file"], min_gap=job["min_gap"], cpu_time=round(time.process_time() - cpu, 3))
     if job["plot"] and job["method"] == "mpc" and not s["captured"]:
         from tools.plot import plot_episode
 
@@ -238,6 +239,7 @@ def rows_from(summaries: list[dict]) -> list[dict]:
             failed_seeds=" ".join(str(s["seed"]) for s in group if not s["captured"]),
             min_gap="none" if gap is None else gap,
             wall_time_mean=round(sum(s["wall_time"] for s in group) / len(group), 4),
+            cpu_time_mean=round(sum(s.get("cpu_time", 0.0) for s in group) / len(group), 4),
         ))
     return rows
 
@@ -447,5 +449,6 @@ def run(args) -> int:
         return 2
     if rows and not (args.json or args.csv):
         print(table(rows))
-    print(f"hunt bench: {len(summaries)} episodes in {_clock(wall)} of wall time", file=sys.stderr)
+    cpu = sum(s.get("cpu_time", 0.0) for s in summaries)
+    print(f"hunt bench: {len(summaries)} episodes in {_clock(wall)} of wall time ({_clock(cpu)} of CPU in the episodes)", file=sys.stderr)
     return 130 if interrupted else 0
