@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from world.scenario import ScenarioError
+from world.scenario import DEFAULT_MIN_GAP, ScenarioError
 
 EXIT_USAGE = 2
 
@@ -17,8 +17,8 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agents", type=int, default=5, metavar="N", help="number of agents (default 5)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="scenario seed (default 0)")
     p.add_argument(
-        "--min-gap", type=_gap, default=0.3, metavar="METRES",
-        help="least surface gap between generated obstacles; 'none' lets them touch (default 0.3)",
+        "--min-gap", type=_gap, default=DEFAULT_MIN_GAP, metavar="METRES",
+        help=f"least surface gap between generated obstacles; 'none' lets them overlap (default {DEFAULT_MIN_GAP})",
     )
 
 
@@ -150,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenario", help="write a generated scenario as TOML")
     _scenario_args(scen)
     scen.add_argument("--out", required=True, metavar="F.toml")
+
+    from tools import bench
+
+    bench.add_arguments(sub.add_parser("bench", help="the paper's Tables I and II: MPC against ORCA over many episodes"))
     return parser
 
 
@@ -171,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
             return run(args)
         if args.command == "router":
             return cmd_router(args)
+        if args.command == "bench":
+            from tools import bench
+
+            return bench.run(args)
     except ScenarioError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -300,17 +308,14 @@ def cmd_sim(args, parser) -> int:
     if args.lockstep or args.realtime or args.inject:
         print("hunt: error: --lockstep, --realtime and --inject are for the distributed runtime (drop --inprocess)", file=sys.stderr)
         return EXIT_USAGE
-    if args.method == "orca":
-        print("hunt: error: --method orca is not there yet (the benchmark issue adds it)", file=sys.stderr)
-        return EXIT_USAGE
-    from tools.episode import run_mpc
+    from tools.episode import run_mpc, run_orca
 
     if args.plot and not _writable(args.plot):
         print(f"hunt: error: cannot write {args.plot}: its folder does not exist or is not writable", file=sys.stderr)
         return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
-    episode = run_mpc(scenario, params, hold=args.hold)
+    episode = (run_orca if args.method == "orca" else run_mpc)(scenario, params, hold=args.hold)
     summary = episode.summary
     if args.plot:
         from tools.plot import plot_episode

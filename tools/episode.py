@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 
 from agent.hunter import ForecastCache, Hunter
+from agent.orca import OrcaParams, OrcaSwarm
 from agent.params import Params
 from coordinator.table import ReservationTable
 from world.scenario import Scenario
@@ -43,21 +44,47 @@ class Episode:
 
 def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None) -> Episode:
     """Run until capture (plus `hold` seconds, to see the ring kept) or the time limit."""
-    sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
-    referee = Referee(scenario, "mpc", hold, time_limit)
-    trace = Trace()
     cache = ForecastCache()
     table = ReservationTable()
-    world = sim.state()
-    hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
-    referee.start(world)
-    started = wallclock.perf_counter()
-    while not referee.over:
+    hunters: list[Hunter] = []
+
+    def decide(world):
+        if not hunters:
+            hunters.extend(Hunter(int(a), params, cache) for a in world.agent_ids)
         intents = [(h, h.prepare(world)) for h in hunters]
         intents.sort(key=lambda hi: hi[1].priority)
         setpoints = {h.agent_id: h.act(world, intent, table) for h, intent in intents}
+        return {h.agent_id: setpoints[h.agent_id] for h in hunters}
+
+    return _run(scenario, params, decide, "mpc", hold, time_limit)
+
+
+def run_orca(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None,
+             orca: OrcaParams = OrcaParams()) -> Episode:
+    """The ORCA baseline (agent/orca.py) on the same world, setpoints and scoring as `run_mpc`."""
+    swarm: list[OrcaSwarm] = []
+
+    def decide(world):
+        if not swarm:
+            swarm.append(OrcaSwarm(world, params, orca))
+        return swarm[0].step(world)
+
+    return _run(scenario, params, decide, "orca", hold, time_limit)
+
+
+def _run(scenario: Scenario, params: Params, decide, method: str, hold: float, time_limit: float | None) -> Episode:
+    """The loop both methods share; `decide(world)` gives one setpoint per agent id, in agent order. The end of
+    the episode and its summary are the Referee's, as in the distributed world."""
+    started = wallclock.perf_counter()
+    sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
+    referee = Referee(scenario, method, hold, time_limit)
+    trace = Trace()
+    world = sim.state()
+    referee.start(world)
+    while not referee.over:
+        setpoints = decide(world)
         referee.answered(setpoints)
-        trace.add(world, [setpoints[h.agent_id].mode for h in hunters])
+        trace.add(world, [sp.mode for sp in setpoints.values()])
         world = sim.step(setpoints)
         referee.update(world)
     trace.add(world, trace.modes[-1] if trace.modes else [])
