@@ -171,3 +171,17 @@ def test_bad_robot_configs_are_one_clear_line(tmp_path, text, says):
     with pytest.raises(rb.ConfigError) as exc:
         rb.load(f)
     assert says in str(exc.value) and str(f) in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_radio_without_a_dongle_or_with_an_unknown_robot_is_one_clear_line():
+    import subprocess
+
+    from tests.test_distributed import HUNT, ROOT
+
+    p = subprocess.run(HUNT + ["radio", "--robots", "examples/robots.toml", "--robot", "cf9"], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "no robot named 'cf9'" in p.stderr
+    p = subprocess.run(HUNT + ["radio", "--robots", "examples/robots.toml", "--robot", "cf1"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=60)
+    if p.returncode == 0:
+        pytest.skip("a Crazyflie answered: this machine has a radio")
+    assert p.returncode == 1 and "no robot could be reached" in p.stderr and "Traceback" not in p.stderr

@@ -190,6 +190,8 @@ def connect_crazyflie(robot: Robot, timeout: float = 10.0):
     import cflib.crtp
     from cflib.crazyflie import Crazyflie
 
+    if not log.isEnabledFor(logging.INFO):
+        logging.getLogger("cflib").setLevel(logging.CRITICAL)  # it logs its own tracebacks; we say it in one line
     cflib.crtp.init_drivers()
     cf = Crazyflie(rw_cache=None)
     done = threading.Event()
@@ -202,7 +204,8 @@ def connect_crazyflie(robot: Robot, timeout: float = 10.0):
         log.warning("%s (%s): cannot open the link: %s", robot.name, robot.uri, exc)
         return None
     if not done.wait(timeout) or "ok" not in result:
-        log.warning("%s (%s): not connected: %s", robot.name, robot.uri, result.get("error", "timeout"))
+        why = str(result.get("error", "timeout")).strip().splitlines()
+        log.warning("%s (%s): not connected: %s", robot.name, robot.uri, why[0] if why else "no answer")
         cf.close_link()
         return None
     return cf
