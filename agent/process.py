@@ -19,7 +19,7 @@ from agent.hunter import Hunter
 from agent.messages import ClaimOp, Setpoint, Status
 from agent.params import Params
 from coordinator.messages import Grant, MessageError as GrantError
-from tools.net import DropCounter, Keys, Stopper, open_session
+from tools.net import DropCounter, Keys, Stopper, open_session, undeclare_all
 from world.messages import MessageError, WorldState
 
 log = logging.getLogger("hunt")
@@ -227,11 +227,7 @@ class AgentProcess:
 
     def close(self) -> None:
         self.report()
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._entities)
 
 
 def warm_up(agent_id: int, params: Params) -> None:

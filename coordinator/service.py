@@ -14,7 +14,7 @@ import time
 
 from agent.messages import ClaimOp, MessageError
 from coordinator.turns import Rounds
-from tools.net import DropCounter, Keys, Stopper, open_session
+from tools.net import DropCounter, Keys, Stopper, open_session, undeclare_all
 
 log = logging.getLogger("hunt")
 
@@ -101,11 +101,7 @@ class Coordinator:
                 query.drop()
 
     def close(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._entities)
 
 
 def run(args) -> int:

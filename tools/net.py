@@ -127,6 +127,15 @@ class Keys:
         return None
 
 
+def undeclare_all(entities) -> None:
+    """Undeclare subscribers, queryables, publishers and tokens; one that is already gone is no error."""
+    for e in entities:
+        try:
+            e.undeclare()
+        except Exception:
+            pass
+
+
 class Stopper:
     """Set by SIGINT or SIGTERM: loops check it and leave, `finally` blocks close sessions and children."""
 

@@ -16,7 +16,7 @@ import threading
 import time
 
 from tools import recording
-from tools.net import Keys, Stopper, open_session
+from tools.net import Keys, Stopper, open_session, undeclare_all
 
 log = logging.getLogger("hunt")
 
@@ -99,11 +99,7 @@ class Recorder:
 
     def close(self) -> tuple[int, int]:
         self._token.undeclare()
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._entities)
         self.write_pending(until=0)
         self.log.metadata("hunt.counts", {"received": self.received, "written": self.log.count})
         self.log.finish()

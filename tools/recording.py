@@ -21,11 +21,11 @@ import msgpack
 
 from agent.messages import CLAIM_SCHEMA, STATUS_SCHEMA, SCHEMA as SETPOINT_SCHEMA, ClaimOp, Setpoint, Status
 from world.messages import SCHEMA as WORLD_SCHEMA, WorldState
+from world.process import SUMMARY_SCHEMA
 
 FLUSH_EVERY = 0.2  # s
 SCENE_TOPIC = "/scene"
 SCENE_SCHEMA = "foxglove.SceneUpdate"
-SUMMARY_SCHEMA = "hunt.summary/1"
 RAW_SCHEMA = "hunt.raw/1"
 ALIVE_SCHEMA = "hunt.liveliness/1"
 

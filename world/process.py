@@ -26,7 +26,7 @@ import msgpack
 import numpy as np
 
 from agent.messages import MessageError, Setpoint
-from tools.net import DropCounter, Keys, Stopper, open_session
+from tools.net import DropCounter, Keys, Stopper, open_session, undeclare_all
 from world.referee import Referee
 from world.scenario import Scenario
 from world.sim import Simulator, spawn_point
@@ -184,11 +184,7 @@ class WorldProcess:
         return summary
 
     def close(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._entities)
 
 
 def _pct(values: np.ndarray, q: float) -> float | None:
