@@ -199,7 +199,6 @@ def brake_filter(
     d_safe: float = 0.05,
     shares: np.ndarray | None = None,
     soft: np.ndarray | None = None,
-    lead: float = 0.0,
 ) -> tuple[np.ndarray, bool]:
     """The last word on one agent's input, in every mode. For everything the agent would be closing on after
     flying u for one control period (obstacles, other agents, walls), the braking b_k it then needs to stop
@@ -212,8 +211,7 @@ def brake_filter(
     stopped for; between two things at once it asks only for the braking each really needs. `shares` (one per
     circle, default 1) is the part of the braking this agent takes on for it: 1/2 for another agent would trust
     that agent's own filter to brake too (the reciprocity of ORCA). `soft` marks circles that are other agents: when not
-    everything can be met, obstacles and walls are honoured first. `lead` (s) takes that much of an obstacle's own
-    approach speed off the room it leaves, so the agent gives way to a moving obstacle earlier than just in time."""
+    everything can be met, obstacles and walls are honoured first."""
     desired = np.asarray(u, dtype=float)
     centers = centers + dt * velocities
     vel = np.vstack([velocities, np.zeros((4, 2))])
@@ -231,8 +229,6 @@ def brake_filter(
         closing = np.einsum("ij,ij->i", v[None, :] - vel, normals)
         accel = normals @ acc
         room = gaps - d_safe
-        if lead > 0:
-            room = room - lead * np.maximum(np.einsum("ij,ij->i", -vel, normals), 0.0)
         near = (closing > 0) | (accel > 0)
         hit = near & (room <= stopping_distance(closing, accel, BRAKE_DESIGN * a_max, alpha))
         if not (hit & ~active).any():

@@ -264,8 +264,7 @@ class Hunter:
         nb, p = intent.neighbours, self.params
         if p.brake and nb is not None:
             u, _ = brake_filter(u, world.agent_states[intent.row], nb.radius, nb.centers, nb.radii, nb.velocities,
-                                world.arena, p.a_max, p.alpha, p.dt, p.brake_gap, shares=nb.shares, soft=nb.agents,
-                                lead=p.brake_lead)
+                                world.arena, p.a_max, p.alpha, p.dt, p.brake_gap, shares=nb.shares, soft=nb.agents)
         return self.setpoint(world.tick, u, mode)
 
     def hold(self, state: np.ndarray) -> np.ndarray:

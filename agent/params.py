@@ -41,7 +41,6 @@ class Params:
     brake: bool = True  # the brake filter (agent/avoidance.py) has the last word on every input
     brake_gap: float = 0.05  # m, surface gap the brake filter keeps
     brake_share: float = 1.0  # part of the braking between two agents each takes on (0.5: trust the other's filter)
-    brake_lead: float = 0.0  # s: an obstacle coming at the agent counts this much of its approach as already done
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
     def __post_init__(self) -> None:
