@@ -15,6 +15,14 @@ from tests.test_distributed import HUNT, ROOT, leftovers
 from tools.acl import generate
 
 
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def open_cfg(path: str, **extra):
     conf = zenoh.Config.from_file(path)
     for k, v in extra.items():
@@ -24,7 +32,7 @@ def open_cfg(path: str, **extra):
 
 @pytest.mark.parametrize("tls", [False, True])
 def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answers(tmp_path, tls):
-    port = 17400 + (7 if tls else 3) + (hash(str(tmp_path)) % 300)
+    port = free_port()
     files = generate(str(tmp_path), 2, prefix="hunt", host="127.0.0.1", port=port, tls=tls)
     router = open_cfg(files[0])
     try:
@@ -70,7 +78,7 @@ def test_acl_cli_writes_one_config_per_role(tmp_path):
 
 @pytest.mark.slow
 def test_a_whole_hunt_runs_through_the_access_controlled_router(tmp_path):
-    port = 17800 + hash(str(tmp_path)) % 150
+    port = free_port()
     generate(str(tmp_path), 2, prefix="hunt", port=port)
     cfg = lambda role: ["--config", str(tmp_path / f"{role}.json5")]
     procs = [subprocess.Popen(HUNT + ["router", *cfg("router")], cwd=ROOT, stdout=subprocess.DEVNULL)]

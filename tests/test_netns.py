@@ -16,7 +16,17 @@ import pytest
 
 from tests.test_distributed import HUNT, ROOT, leftovers, prefix
 
-needs_netns = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2")
+def _can_make_netns() -> bool:
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        return False
+    probe = f"huntprobe{os.getpid()}"
+    ok = subprocess.run(["ip", "netns", "add", probe], capture_output=True).returncode == 0
+    if ok:
+        subprocess.run(["ip", "netns", "del", probe], capture_output=True)
+    return ok
+
+
+needs_netns = pytest.mark.skipif(not _can_make_netns(), reason="needs root, iproute2 and network namespaces")
 
 
 def sh(*cmd: str) -> None:
