@@ -230,3 +230,26 @@ def test_ctrl_c_stops_every_process_and_reports_the_episode_so_far(tmp_path):
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["interrupted"] and 1.0 <= summary["sim_time"] < 20
     assert leftovers(tag) == [] and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_two_swarms_share_one_router_under_two_prefixes(tmp_path):
+    from tests.test_recording import router
+
+    ep = f"unixsock-stream/{tmp_path}/shared.sock"
+    r = router(ep)
+    try:
+        tags = [prefix(), prefix()]
+        runs = [("--obstacles", "10", "--seed", "0"), ("--obstacles", "20", "--seed", "1", "--agents", "4")]
+        procs = [subprocess.Popen(HUNT + ["sim", "--lockstep", "--json", "--prefix", t, "--connect", ep, *flags],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                 for t, flags in zip(tags, runs)]
+        outs = [p.communicate(timeout=240) for p in procs]
+    finally:
+        r.close()
+    for (out, err), flags, tag, p in zip(outs, runs, tags, procs):
+        assert p.returncode == 0, err[-1500:]
+        got = json.loads(out.strip().splitlines()[-1])
+        code, ref, _ = hunt("sim", "--inprocess", "--json", *flags)
+        assert all(got[k] == ref[k] for k in SAME), "one swarm heard the other"
+        assert got["dropped_messages"] == 0 and leftovers(tag) == []
