@@ -49,10 +49,10 @@ def _read_frames(mocap_type: str, options: dict, conn) -> None:
     """In its own process (libmotioncapture holds the GIL while it connects and waits): frames to the pipe."""
     import signal
 
-    import motioncapture
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the world stops this process itself
     try:
+        import motioncapture
+
         mc = motioncapture.connect(mocap_type, options)
     except Exception as exc:
         conn.send(("error", str(exc)))
@@ -93,7 +93,13 @@ class MocapReader:
             self.close()
             where = options.get("hostname", "")
             raise ValueError(f"no answer from the {mocap_type} motion capture{' at ' + where if where else ''} in {connect_timeout:.0f} s")
-        kind, what = self._conn.recv()
+        try:
+            kind, what = self._conn.recv()
+        except (EOFError, OSError):
+            self._proc.join(5.0)
+            self.close()
+            raise ValueError(f"the motion capture reader stopped before connecting (exit code {self._proc.exitcode}); "
+                             "is the motioncapture package installed?") from None
         if kind == "error":
             self.close()
             raise ValueError(f"cannot connect to {mocap_type} motion capture: {what}")
