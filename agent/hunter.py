@@ -80,6 +80,10 @@ class Forecast:
             self._predicted = more if self._predicted is None else np.concatenate([self._predicted, more[1:]])
         return self._predicted[:layers]
 
+    @property
+    def has_prediction(self) -> bool:
+        return self._predicted is not None
+
     def obstacle_track(self, layers: int) -> np.ndarray:
         """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ..., at constant velocity (Algorithm 1, step 1)."""
         w = self.world

@@ -39,8 +39,9 @@ class RemoteTable:
         self.failed = False  # a query went unanswered this round: plan no more until the coordinator is back
         self.turn_wait = 0.0  # s the last turn took to come
 
-    def begin(self, round_id: int, priority: tuple, members: tuple[int, ...]) -> None:
+    def begin(self, round_id: int, priority: tuple, members: tuple[int, ...], forecast=None) -> None:
         self.round, self.priority, self.members = round_id, tuple(priority), members
+        self.forecast = forecast
         self.granted: tuple | None = None
         self.ended = False
         self.failed = False
@@ -67,10 +68,34 @@ class RemoteTable:
             asked = time.monotonic()
             grant = self._ask(self.keys.turn, self._op("turn"))
             self.turn_wait = time.monotonic() - asked
-            self.granted = grant.claims if grant is not None and grant.ok else ()
             if grant is None or not grant.ok:
+                self.granted = ()
                 self.failed = True
+            else:
+                self.granted = tuple(self.non_planner_claims(grant.priorities)) + tuple(grant.claims)
         return [c for c in self.granted if before is None or c.priority < before]
+
+    def non_planner_claims(self, priorities) -> list:
+        """The claims of this round's non-planners, derived here: each one's path is its row of the joint
+        prediction every agent computes from the same world state, booked in priority order as far as it is
+        free - what the table would hold had they sent it (`ReservationTable.claim_prefix`)."""
+        from coordinator.table import ReservationTable
+
+        fc = self.forecast
+        local = ReservationTable()
+        for cls, agent in sorted(tuple(p) for p in priorities):
+            if cls == 0 and agent != self.agent_id and fc is not None:
+                try:
+                    row = fc.world.index_of(agent)
+                except KeyError:
+                    continue
+                local.claim_prefix(self.round, agent, (cls, agent), fc.layer_cells(row))
+        return local.claims(self.round)
+
+    def done_encircling(self) -> None:
+        """A non-planner's part of the round: no path sent, the planners derive it (`non_planner_claims`)."""
+        self.session.put(self.keys.claim_op(self.agent_id), self._op("prefix").pack())
+        self.ended = True
 
     def claim(self, round_id: int, agent_id: int, priority: tuple, cells) -> bool:
         if self.granted is None:
@@ -189,7 +214,7 @@ class AgentProcess:
         intent = self.hunter.prepare(world, planning=planning)
         table = self.table if planning else NoTable()
         if planning:
-            self.table.begin(world.tick, intent.priority, tuple(int(a) for a in world.agent_ids))
+            self.table.begin(world.tick, intent.priority, tuple(int(a) for a in world.agent_ids), intent.forecast)
         sp = self.hunter.command(world, intent, table)
         if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
             # The table came too late to be useful: no planning for a while (beta and the brake filter guard);
@@ -202,7 +227,8 @@ class AgentProcess:
                 planning = False
                 sp = self.hunter.command(world, intent, table)
         self._pub.put(sp.pack())
-        self.hunter.claim(world, intent, table)
+        if planning and intent.mode in ("encircle", "beta"):
+            self.table.done_encircling()
         if planning:
             self.table.finish()
         self._status.put(self.status(world, intent, sp, started).pack())
@@ -211,7 +237,7 @@ class AgentProcess:
         fc, row = intent.forecast, intent.row
         if self.hunter.path is not None and sp.mode in ("plan", "beta"):
             path = self.hunter.path
-        elif fc is not None:
+        elif fc is not None and fc.has_prediction:  # computed anyway when it checked for obstacles ahead
             path = fc.predicted(self.params.layers)[:, row]
         else:
             path = ()

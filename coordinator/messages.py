@@ -22,6 +22,7 @@ class Grant:
     round: int
     ok: bool  # turn granted / claim booked; False: refused (stale round, not a member, coordinator gave up)
     claims: tuple[Claim, ...] = ()  # with a turn: every claim of the round so far (all better-ranked agents)
+    priorities: tuple[tuple[int, int], ...] = ()  # with a turn: every member's priority this round
 
     def pack(self) -> bytes:
         return msgpack.packb(
@@ -31,6 +32,7 @@ class Grant:
                     {"id": c.agent_id, "priority": list(c.priority), "cells": np.asarray(c.cells).tolist()}
                     for c in self.claims
                 ],
+                "priorities": [list(p) for p in self.priorities],
             },
             use_bin_type=True,
         )
@@ -45,7 +47,8 @@ class Grant:
                 Claim(int(c["id"]), tuple(int(x) for x in c["priority"]), np.asarray(c["cells"], dtype=np.int64).reshape(-1, 2))
                 for c in d["claims"]
             )
-            return Grant(int(d["round"]), bool(d["ok"]), claims)
+            priorities = tuple(tuple(int(x) for x in p) for p in d.get("priorities", ()))
+            return Grant(int(d["round"]), bool(d["ok"]), claims, priorities)
         except MessageError:
             raise
         except Exception as exc:

@@ -92,7 +92,8 @@ class Rounds:
             op, token = pending.pop(0)
             cells = np.asarray(op.cells, dtype=np.int64).reshape(-1, 2)
             if op.op == "turn":
-                out.append((token, Grant(self.round, True, tuple(self.table.claims(self.round)))))
+                prios = tuple(sorted(self.priority[a] for a in self.members if a in self.priority))
+                out.append((token, Grant(self.round, True, tuple(self.table.claims(self.round)), prios)))
             elif op.op == "claim":
                 booked = self.table.claim(self.round, agent, op.priority, cells)
                 if token is not None:

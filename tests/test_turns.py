@@ -95,3 +95,28 @@ def test_a_claim_sent_as_a_put_is_booked_in_turn_without_an_answer():
     assert r.handle(op("claim", 2, 1, path(8))) == []  # no token: nothing to answer
     r.handle(op("done", 2, 1))
     assert sorted(c.agent_id for c in r.table.claims(7)) == [0, 1, 2]
+
+
+def test_a_planner_derives_the_non_planners_claims_the_table_would_hold():
+    from agent.hunter import Hunter
+    from agent.params import Params
+    from agent.process import RemoteTable
+    from coordinator.table import ReservationTable
+    from tools.net import Keys
+    from world.scenario import generate
+    from world.sim import Simulator
+
+    world = Simulator(generate("static", 5, 5, 0)).state()
+    hunters = [Hunter(i, Params()) for i in range(5)]
+    intents = [h.prepare(world) for h in hunters]
+    table = ReservationTable()
+    for h, it in sorted(zip(hunters, intents), key=lambda x: x[1].priority):
+        if it.mode in ("encircle", "beta"):
+            h.claim(world, it, table)
+    expected = table.claims(world.tick)
+    assert len(expected) >= 2
+    remote = RemoteTable(None, Keys(), 4, 0.0)
+    remote.begin(world.tick, (1, 4), tuple(range(5)), intents[4].forecast)
+    derived = remote.non_planner_claims([it.priority for it in intents])
+    assert [(c.agent_id, c.priority) for c in derived] == [(c.agent_id, c.priority) for c in expected]
+    assert all(np.array_equal(a.cells, b.cells) for a, b in zip(derived, expected))
