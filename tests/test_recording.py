@@ -3,34 +3,16 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import time
 
 import jsonschema
 import msgpack
 import pytest
-import zenoh
 
-from tests.test_distributed import HUNT, ROOT, leftovers, prefix
+from tests.test_distributed import HUNT, ROOT, client, leftovers, prefix, router
 from tools import recording
 from world.messages import WorldState
-
-
-def client(endpoint: str):
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
-
-
-def router(endpoint: str):
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
 
 
 @pytest.fixture(scope="module")
@@ -171,6 +153,8 @@ def test_after_sigkill_the_messages_are_readable_and_recoverable(tmp_path):
     assert p.returncode == 0, p.stderr
     with open(fixed, "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count == len(msgs)
+    for path in (out, fixed):  # the metadata written before the kill survives, and is copied
+        assert "record" in recording.read_metadata(str(path))["hunt"]["command"]
 
 
 def test_an_unwritable_path_is_one_error_before_the_swarm_starts(tmp_path):

@@ -226,25 +226,18 @@ def read_messages(path: str) -> Iterator[Recorded]:
 
 
 def read_metadata(path: str) -> dict[str, dict]:
-    from mcap.reader import NonSeekingReader
+    """Every metadata record, read front to back, so a file cut short keeps the ones written before the cut."""
     from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
 
     out = {}
     with open(path, "rb") as f:
         try:
-            for record in NonSeekingReader(f).iter_records() if hasattr(NonSeekingReader, "iter_records") else []:
+            for record in StreamReader(f).records:
                 if isinstance(record, Metadata):
                     out[record.name] = dict(record.metadata)
         except Exception:
-            pass
-    if not out:
-        from mcap.reader import make_reader
-
-        with open(path, "rb") as f:
-            try:
-                out = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-            except Exception:
-                pass
+            pass  # the last record was cut off
     return out
 
 
