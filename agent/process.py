@@ -18,13 +18,14 @@ import numpy as np
 from agent.hunter import Hunter
 from agent.messages import ClaimOp, Setpoint, Status
 from agent.params import Params
-from coordinator.messages import Grant, MessageError as GrantError
+from coordinator.messages import Grant
 from tools.net import DropCounter, Keys, Stopper, open_session, undeclare_all
 from world.messages import MessageError, WorldState
 
 log = logging.getLogger("hunt")
 SLOW_TURN = 0.05  # s: a planner's turn that took longer than this is a sign of a slow link or coordinator
 PLANNING_BACKOFF = 1.0  # s of encircling (beta + brake filter) after a failed or slow turn
+COORDINATOR_WAIT = 30.0  # s a lockstep agent waits to see the coordinator before it announces itself
 
 
 class RemoteTable:
@@ -57,7 +58,7 @@ class RemoteTable:
             for reply in self.session.get(key, payload=op.pack(), timeout=self.timeout):
                 if reply.ok is not None:
                     return Grant.unpack(reply.ok.payload.to_bytes())
-        except (GrantError, Exception) as exc:
+        except Exception as exc:  # a garbled grant (MessageError) or a broken session
             log.warning("coordinator answer unusable: %s", exc)
         self.failed = True
         log.warning("round %d: no answer from the coordinator in %.0f ms; not planning", self.round, 1e3 * self.timeout)
@@ -109,8 +110,8 @@ class RemoteTable:
         return bool(grant is not None and grant.ok)
 
     def claim_prefix(self, round_id: int, agent_id: int, priority: tuple, cells) -> int:
-        self.session.put(self.keys.claim_op(self.agent_id), self._op("prefix", cells).pack())
-        self.ended = True
+        """The cells are not sent: planners derive them (`non_planner_claims`)."""
+        self.done_encircling()
         return 0
 
     def finish(self) -> None:
@@ -144,12 +145,13 @@ class AgentProcess:
         self.no_planning_until = 0.0  # realtime: the coordinator was too slow to wait for; encircle until then
         self.drops = DropCounter()
         self._latest: WorldState | None = None
+        self._latest_at = 0.0  # when the newest world state came (perf_counter)
         self._new = threading.Condition()
         self.coordinator_alive = False
+        self._coordinator_seen = threading.Event()
         self.hovers = 0
         self.episode_over = False  # the world said the episode ended: hover quietly
         self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
-        self._received_at = 0.0
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._status = session.declare_publisher(keys.status(agent_id))
         self._entities = [
@@ -158,8 +160,10 @@ class AgentProcess:
             session.declare_subscriber(keys.world_state, self._on_world),
             session.declare_subscriber(keys.world_summary, self._on_summary),
             session.liveliness().declare_subscriber(keys.alive_coordinator, self._on_coordinator, history=True),
-            session.liveliness().declare_token(keys.alive_agent(agent_id)),
         ]
+        if lockstep:  # plan from the first tick, as in-process: announce only once the coordinator is seen
+            self._coordinator_seen.wait(COORDINATOR_WAIT)
+        self._entities.append(session.liveliness().declare_token(keys.alive_agent(agent_id)))
 
     def _on_world(self, sample) -> None:
         try:
@@ -169,8 +173,7 @@ class AgentProcess:
             return
         with self._new:
             if self._latest is None or w.tick > self._latest.tick or w.tick == 0:
-                self._latest = w
-                self._received_at = time.perf_counter()
+                self._latest, self._latest_at = w, time.perf_counter()
                 self._new.notify()
 
     def _on_summary(self, sample) -> None:
@@ -178,6 +181,8 @@ class AgentProcess:
 
     def _on_coordinator(self, sample) -> None:
         self.coordinator_alive = not str(sample.kind).endswith("DELETE")
+        if self.coordinator_alive:
+            self._coordinator_seen.set()
 
     def run(self, stopper: Stopper) -> None:
         done_tick = None
@@ -186,7 +191,7 @@ class AgentProcess:
         while not stopper.stopped:
             with self._new:
                 self._new.wait_for(lambda: self._latest is not None and self._latest.tick != done_tick or stopper.stopped, timeout=0.05)
-                world = self._latest
+                world, received = self._latest, self._latest_at
             now = time.monotonic()
             if world is not None and world.tick != done_tick:
                 last_seen = now
@@ -196,7 +201,7 @@ class AgentProcess:
                     self.hunter = Hunter(self.agent_id, self.params)  # a new episode
                 woke = time.perf_counter()
                 self.answer(world)
-                self.timing.append((woke - self._received_at, time.perf_counter() - woke))
+                self.timing.append((woke - received, time.perf_counter() - woke))
             elif world is not None and now - last_seen > self.stale_after and now - last_hover >= self.params.dt:
                 if self.hovers == 0 and not self.episode_over:
                     log.warning("no world state for %.1f s: hovering", now - last_seen)
