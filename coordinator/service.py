@@ -28,6 +28,7 @@ class Coordinator:
         self.events: queue.Queue = queue.Queue()
         self.drops = DropCounter()
         self.round_started = self.last_op = self.holder_since = time.monotonic()
+        self._seen_holder: int | None = None  # the turn holder at the last check, and since when it holds it
         self._entities = [
             session.declare_queryable(keys.turn, lambda q: self.events.put(("query", q))),
             session.declare_queryable(keys.claim, lambda q: self.events.put(("query", q))),
@@ -80,10 +81,10 @@ class Coordinator:
                 log.info("round %d: agent %d silent for %.0f ms, skipped", r.round, agent, 1e3 * self.silent_after)
                 self._answer(r.drop(agent, release=False))
         holder = r.holder
-        if holder is not None and holder == getattr(self, "_seen_holder", None) and now - self.holder_since > self.turn_timeout:
+        if holder is not None and holder == self._seen_holder and now - self.holder_since > self.turn_timeout:
             log.info("round %d: agent %d held its turn too long, skipped", r.round, holder)
             self._answer(r.drop(holder, release=False))
-        if r.holder != getattr(self, "_seen_holder", None):
+        if r.holder != self._seen_holder:
             self._seen_holder, self.holder_since = r.holder, now
 
     def _answer(self, answers: list) -> None:

@@ -6,12 +6,11 @@ import json
 import subprocess
 import time
 
-import msgpack
 import pytest
 import zenoh
 
 from agent.messages import Setpoint
-from tests.test_distributed import HUNT, ROOT, leftovers
+from tests.test_distributed import HUNT, ROOT
 from tools.acl import generate
 
 

@@ -84,23 +84,35 @@ def test_sigstop_an_agent_it_is_dropped_then_rejoins():
     assert s["captured"] and s["collisions"] == 0 and "1" in s["agent_capture_times"]
 
 
+def _session(mode: str, endpoints_key: str, endpoint: str):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5(endpoints_key, json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def client(endpoint: str):
+    return _session("client", "connect/endpoints", endpoint)
+
+
+def router(endpoint: str):
+    return _session("router", "listen/endpoints", endpoint)
+
+
 class Listener:
     """A client session on the launcher's router, collecting (world time, setpoint) as they come."""
 
     def __init__(self, endpoint: str, tag: str) -> None:
-        import zenoh
-
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
         self.endpoint, self.tag = endpoint, tag
         self.time = 0.0
         self.setpoints: list[tuple[float, float, dict]] = []  # (wall, world time, setpoint)
         self._lock = threading.Lock()
         for _ in range(200):  # the launcher's router may not be up yet
             try:
-                self.session = zenoh.open(conf)
+                self.session = client(endpoint)
                 break
             except Exception:
                 time.sleep(0.1)
@@ -174,8 +186,6 @@ def test_a_new_agent_joins_the_ring():
 
 
 def test_garbled_and_foreign_messages_are_dropped_and_counted(tmp_path):
-    import zenoh
-
     tag = prefix()
     endpoint = f"unixsock-stream/{tmp_path}/router.sock"
     flags = ["--obstacles", "10", "--seed", "0"]
@@ -199,7 +209,7 @@ def test_garbled_and_foreign_messages_are_dropped_and_counted(tmp_path):
     assert replies and replies[0].err is not None  # the coordinator answered the garbage query with an error
     assert "Traceback" not in err
     code, ref, _ = hunt("sim", "--inprocess", "--json", *flags)
-    assert all(summary[k] == ref[k] for k in SAME)  # nothing leaked into the hunt
+    assert {k: summary[k] for k in SAME} == {k: ref[k] for k in SAME}  # nothing leaked into the hunt
 
 
 def test_bad_fault_schedule_is_one_error_line():
@@ -234,8 +244,6 @@ def test_ctrl_c_stops_every_process_and_reports_the_episode_so_far(tmp_path):
 
 @pytest.mark.slow
 def test_two_swarms_share_one_router_under_two_prefixes(tmp_path):
-    from tests.test_recording import router
-
     ep = f"unixsock-stream/{tmp_path}/shared.sock"
     r = router(ep)
     try:

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import time
 
 import msgpack
-import numpy as np
 import pytest
 
 from tests.test_distributed import HUNT, ROOT, leftovers, prefix
-from tests.test_recording import client, router
+from tests.test_distributed import client, router
 from world import robots as rb
 from world.mocap import Tracker, mock_bodies
 

@@ -19,10 +19,11 @@ import tempfile
 import threading
 import time
 
+import msgpack
+
 from tools.faults import Fault
 from tools.net import Keys, Stopper, open_session
 from world import scenario as sc
-from world.messages import MessageError, WorldState
 
 log = logging.getLogger("hunt")
 GRACE = 3.0  # s a child gets to exit after SIGTERM
@@ -116,12 +117,13 @@ class Swarm:
         self._sub = self.session.declare_subscriber(Keys(a.prefix).world_state, self._on_world)
 
     def _on_world(self, sample) -> None:
+        """Only the episode time is needed (for the fault schedule): no full decode on every tick."""
         try:
-            w = WorldState.unpack(sample.payload.to_bytes())
-        except MessageError:
+            t = float(msgpack.unpackb(sample.payload.to_bytes(), raw=False)["time"])
+        except Exception:
             return
         with self._time_changed:
-            self.world_time = w.time
+            self.world_time = t
             self._time_changed.notify_all()
 
     def run_faults(self, faults: list[Fault], stopper: Stopper) -> None:

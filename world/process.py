@@ -106,22 +106,26 @@ class WorldProcess:
         with self._lock:
             return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= self.alive, timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
 
-    def _membership(self, world_time: float) -> None:
+    def _membership(self, world_time: float) -> bool:
+        """Apply the liveliness changes that came; True if the set of drones or hunters changed."""
         src = self.source
+        changed = False
         while True:
             try:
                 agent, up = self.events.get_nowait()
             except queue.Empty:
-                return
+                return changed
             if up and not src.has_agent(agent):
                 p = spawn_point(self.scenario, src.state())
                 src.add_agent(agent, p)
                 self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "joined", "at": [round(float(x), 3) for x in p]})
                 log.info("agent %d joined at (%.2f, %.2f)", agent, *p)
+                changed = True
             elif src.has_agent(agent) and src.is_hunting(agent) != up:
                 src.set_hunting(agent, up)
                 self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "back" if up else "left"})
                 log.info("agent %d %s", agent, "is back" if up else "left: its drone hovers")
+                changed = True
 
     def run(self, stopper: Stopper) -> dict:
         src = self.source
@@ -131,8 +135,8 @@ class WorldProcess:
         t0 = started
         timeouts = 0
         while not self.referee.over and not stopper.stopped:
-            self._membership(world.time)
-            world = src.state()
+            if self._membership(world.time):
+                world = src.state()
             hunting = set(int(a) for a in world.agent_ids)
             with self._lock:
                 self._tick, self._answers = world.tick, {}
