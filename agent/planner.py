@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 
-from agent.costgrid import BLOCKED, INF, GridGraph, action_costs, actions, backward, cell_costs, final_layer
+from agent.costgrid import BLOCKED, INF, Grid, GridGraph, action_costs, actions, backward, cell_costs, final_layer
 
 
 DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
@@ -160,3 +160,12 @@ def conflicts(cells: np.ndarray, other: np.ndarray) -> bool:
     if np.any(np.all(a == b, axis=1)):
         return True
     return bool(np.any(np.all(a[:-1] == b[1:], axis=1) & np.all(a[1:] == b[:-1], axis=1)))
+
+
+def off_grid(cells: np.ndarray, arena: tuple[float, float], cell: float) -> bool:
+    """True if a path's cells leave the planner's grid of `cell` metres over the arena, or a step moves more
+    than one cell along an axis (what no planner move does): the coordinator refuses such a claim."""
+    nx, ny = Grid(arena[0], arena[1], cell).shape
+    cells = np.asarray(cells).reshape(-1, 2)
+    inside = np.all((cells >= 0) & (cells < (nx, ny)))
+    return not inside or bool(len(cells) > 1 and np.abs(np.diff(cells, axis=0)).max() > 1)

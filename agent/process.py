@@ -1,70 +1,113 @@
-"""`hunt agent --id I`: one agent as its own process. Thin: it keeps the newest world state, runs the core
-(`Hunter.prepare` / `act`) on it, claims through the coordinator and publishes its Crazyflie setpoint.
+"""`hunt agent --id I`: one agent as its own process. Thin: it keeps the newest world state of the episode of
+the world it follows, runs the core (`Hunter.prepare` / `act`) on it, claims through the coordinator and
+publishes its Crazyflie setpoint, stamped with the episode and its incarnation.
 
 Safety rules: no world state for `stale_after` seconds (world dead or frozen), or a state marked stale: the
 setpoint is a hover (zero roll and pitch), repeated at the control rate. No coordinator (its liveliness token
 is gone, or it stops answering): no planning, encirclement with the beta term and the brake filter only, until
-a coordinator is back.
+a coordinator is back. Not planning while a coordinator is there (backing off after a slow turn, or a member
+of the hunt refused for its parameters): it says `done` at once, so nobody waits for it.
+
+One of each: an agent that finds another incarnation of its id alive refuses itself (one line, exit 1) and the
+first keeps flying. Its token carries its fingerprint (code version and parameters); the world, the coordinator
+and the other agents refuse a member whose fingerprint is not the swarm's, and its hello says which parameter.
+A new world (its token names its episode) starts a new episode: a fresh Hunter from its first state on.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import pathlib
+import sys
 import threading
 import time
 from dataclasses import replace
+from importlib import metadata
 
 import numpy as np
 import zenoh
 
+from agent.dynamics import MAX_TILT_DEG
 from agent.encircle import EncirclementLaw
 from agent.hunter import Hunter
-from agent.messages import ClaimOp, Setpoint, Status
+from agent.messages import ClaimOp, Hello, Roster, Setpoint, Status, flat_fields
 from agent.params import Params
-from agent.planner import Turn
+from agent.planner import ENCIRCLE_CLASS, Turn
 from coordinator.messages import Grant
-from tools.net import DropCounter, Keys, Shell, Stopper, open_session
-from world.messages import WorldState
-from world.wire import MessageError
+from tools.net import DropCounter, Keys, Shell, Stopper, declare_visible_token, incarnation, open_session
+from world.messages import WorldState, read_summary
+from world.wire import AGENT_IDS, WAIT, MessageError, Waiting
 
 log = logging.getLogger("hunt")
 SLOW_TURN = 0.05  # s: a planner's turn that took longer than this is a sign of a slow link or coordinator
 PLANNING_BACKOFF = 1.0  # s of encircling (beta + brake filter) after a failed or slow turn
 COORDINATOR_WAIT = 30.0  # s a lockstep agent waits to see the coordinator before it announces itself
+CODE = ("agent/*.py", "coordinator/table.py")  # the code whose copy every agent must share (derived claims)
+
+
+class Duplicate(RuntimeError):
+    """Another incarnation of this agent id is alive; one line for the user."""
+
+
+def code_version() -> str:
+    """The package version and a hash of the code every agent must share, e.g. `0.1.0+3f2a9c1d`."""
+    try:
+        version = metadata.version("hunt")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    root = pathlib.Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for pattern in CODE:
+        for f in sorted(root.glob(pattern)):
+            h.update(f.name.encode() + f.read_bytes())
+    return f"{version}+{h.hexdigest()[:8]}"
 
 
 class RemoteTable:
     """The `SlotTable` an agent process uses: the coordinator's table through queries and puts."""
 
-    def __init__(self, session, keys: Keys, agent_id: int, timeout: float, confirm_claims: bool = True) -> None:
+    def __init__(self, session, keys: Keys, agent_id: int, timeout: float, confirm_claims: bool = True,
+                 me: int = 0, cell: float = 0.25, drops: DropCounter | None = None) -> None:
         self.session, self.keys, self.agent_id, self.timeout = session, keys, agent_id, timeout
         # Lockstep asks for every claim's answer, as in-process; realtime sends it with its turn's end and
         # takes it as booked (it was planned around every better-ranked claim during the turn): one round
         # trip less for a planner.
         self.confirm_claims = confirm_claims
-        self.begin(-1, ())
+        self.me, self.cell = me, cell
+        self.drops = drops if drops is not None else DropCounter(keys)
+        self.coordinator: int | None = None  # the incarnation whose answers count (the first token seen)
+        self.begin(0, 0)
 
-    def begin(self, round_id: int, members: tuple[int, ...]) -> None:
-        self.round, self.members = round_id, members
+    def begin(self, episode: int, round_id: int) -> None:
+        self.episode, self.round = episode, round_id
         self.granted: Turn | None = None
         self.asked = False
         self.ended = False
+        self.sent_done: bytes | None = None
         self.failed = False  # a query went unanswered this round: plan no more until the coordinator is back
         self.turn_wait = 0.0  # s the turn took to come
 
     def _op(self, op: str, priority: tuple, cells=()) -> ClaimOp:
         c = np.asarray(cells, dtype=np.int64).reshape(-1, 2) if len(cells) else ()
-        return ClaimOp(op, self.round, self.agent_id, tuple(priority), self.members, tuple(map(tuple, c)))
+        return ClaimOp(op, self.round, self.agent_id, tuple(priority), tuple(map(tuple, c)), self.episode, self.me, self.cell)
 
     def _ask(self, key: str, op: ClaimOp) -> Grant | None:
         if self.failed:
             return None
         try:
             for reply in self.session.get(key, payload=op.pack(), timeout=self.timeout):
-                if reply.ok is not None:
-                    return Grant.unpack(reply.ok.payload.to_bytes())
-        except MessageError as exc:
-            log.warning("coordinator answer unusable: %s", exc)
+                if reply.ok is None:
+                    continue
+                try:
+                    grant = Grant.unpack(reply.ok.payload.to_bytes())
+                except MessageError as exc:
+                    self.drops.drop(key, f"answer: {exc}")
+                    continue
+                if (grant.episode, grant.round) != (self.episode, self.round) or grant.coordinator != self.coordinator:
+                    self.drops.drop(key, f"an answer from coordinator {grant.coordinator} for round {grant.round}")
+                    continue
+                return grant
         except zenoh.ZError as exc:
             log.warning("coordinator query failed: %s", exc)
         self.failed = True
@@ -75,7 +118,7 @@ class RemoteTable:
         if not self.asked:
             self.asked = True
             started = time.monotonic()
-            grant = self._ask(self.keys.turn, self._op("turn", priority))
+            grant = self._ask(self.keys.turn(self.agent_id), self._op("turn", priority))
             self.turn_wait = time.monotonic() - started
             if grant is None or not grant.ok:
                 self.failed = True
@@ -89,12 +132,13 @@ class RemoteTable:
         if not self.confirm_claims:
             self.session.put(self.keys.claim_op(self.agent_id), self._op("claim", priority, cells).pack())
             return True
-        grant = self._ask(self.keys.claim, self._op("claim", priority, cells))
+        grant = self._ask(self.keys.claim(self.agent_id), self._op("claim", priority, cells))
         return bool(grant is not None and grant.ok)
 
     def done(self, round_id: int, agent_id: int, priority: tuple) -> None:
         if not self.ended:
-            self.session.put(self.keys.claim_op(self.agent_id), self._op("done", priority).pack())
+            self.sent_done = self._op("done", priority).pack()
+            self.session.put(self.keys.claim_op(self.agent_id), self.sent_done)
             self.ended = True
 
 
@@ -113,35 +157,83 @@ class NoTable:
 
 class AgentProcess(Shell):
     def __init__(self, session, keys: Keys, agent_id: int, params: Params, stale_after: float, query_timeout: float,
-                 lockstep: bool = False) -> None:
+                 lockstep: bool = False, hello: Hello | None = None) -> None:
         self.session, self.keys, self.agent_id = session, keys, agent_id
         self.params = params
+        self.hello = hello if hello is not None else Hello(agent_id, incarnation(), code_version(), flat_fields(params))
+        self.me = self.hello.incarnation
         self.stale_after = stale_after
         self.hunter = Hunter(agent_id, params)
-        self.table = RemoteTable(session, keys, agent_id, query_timeout, confirm_claims=lockstep)
+        self.drops = DropCounter(keys)
+        self.table = RemoteTable(session, keys, agent_id, query_timeout, confirm_claims=lockstep, me=self.me,
+                                 cell=params.cell, drops=self.drops)
         self.lockstep = lockstep
         self.no_planning_until = 0.0  # realtime: the coordinator was too slow to wait for; encircle until then
-        self.drops = DropCounter()
+        self.agents, self.worlds, self.coordinators = Roster(), Roster(), Roster()
         self._latest: WorldState | None = None
         self._latest_at = 0.0  # when the newest world state came (perf_counter)
-        self._new = threading.Condition()
-        self.coordinator_alive = False
+        self._repeat = False  # the world published the state already answered again (lockstep: an answer was lost)
+        self._new = threading.Condition()  # guards the rosters and the newest state
         self._coordinator_seen = threading.Event()
+        self.waiting = Waiting()  # world states and hellos that came before their world's or agent's token
+        self._say_hello = True
+        self.duplicate_of: int | None = None
+        self._logged: set = set()
         self.hovers = 0
+        self.episode = 0  # the episode of the last state answered
         self.episode_over = False  # the world said the episode ended: hover quietly
         self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
+        self._answered: tuple | None = None  # ((episode, tick), setpoint bytes) of the last answer
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._status = session.declare_publisher(keys.status(agent_id))
+        liveliness = session.liveliness()
         self._entities = [
             self._pub,
             self._status,
+            liveliness.declare_subscriber(keys.alive_worlds, self._on_token, history=True),
+            liveliness.declare_subscriber(keys.alive_coordinators, self._on_token, history=True),
+            liveliness.declare_subscriber(keys.alive_agents, self._on_token, history=True),
             session.declare_subscriber(keys.world_state, self._on_world),
             session.declare_subscriber(keys.world_summary, self._on_summary),
-            session.liveliness().declare_subscriber(keys.alive_coordinator, self._on_coordinator, history=True),
+            session.declare_subscriber(keys.hellos, self._on_hello),
         ]
         if lockstep:  # plan from the first tick, as in-process: announce only once the coordinator is seen
             self._coordinator_seen.wait(COORDINATOR_WAIT)
-        self._entities.append(session.liveliness().declare_token(keys.alive_agent(agent_id)))
+        self._entities.append(declare_visible_token(session, keys.alive_agent(agent_id, self.me, self.hello.fingerprint)))
+
+    def _on_token(self, sample) -> None:
+        key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
+        t = self.keys.token(key)
+        if t is None:
+            if not gone:
+                self.drops.drop(key, "not a token of this protocol")
+            return
+        role, name, inc, fp = t
+        with self._new:
+            roster = {"agent": self.agents, "world": self.worlds, "coordinator": self.coordinators}[role]
+            before = roster.bound(name)
+            if gone:
+                roster.gone(name, inc)
+            else:
+                roster.appeared(name, inc, fp)
+            bound = roster.bound(name)
+            if role == "coordinator":
+                self.table.coordinator = bound
+                if bound is not None:
+                    self._coordinator_seen.set()
+            elif role == "agent" and name == self.agent_id:
+                if inc == self.me and not gone:
+                    self.agents.hello(self.hello)
+                if self.agents.elder(name, self.me) is not None:  # two started at once: the younger stops
+                    self.duplicate_of = self.agents.elder(name, self.me)
+            if role != "agent" and bound is not None and bound != before:
+                self._say_hello = True  # a new world or coordinator: it has not heard our hello
+            for entry in self.waiting.retry(self._take, time.monotonic()):
+                self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for")
+
+    @property
+    def coordinator_alive(self) -> bool:
+        return self.table.coordinator is not None
 
     def _on_world(self, sample) -> None:
         try:
@@ -149,52 +241,132 @@ class AgentProcess(Shell):
         except MessageError as exc:
             self.drops.drop(str(sample.key_expr), str(exc))
             return
+        self._offer(("world state", str(sample.key_expr), w))
+
+    def _offer(self, entry) -> None:
+        """Take a decoded message, or let it wait for the token that may vouch for it."""
         with self._new:
-            if self._latest is None or w.tick > self._latest.tick or w.tick == 0:
-                self._latest, self._latest_at = w, time.perf_counter()
-                self._new.notify()
+            if self._take(entry) == WAIT:
+                for old in self.waiting.hold(entry, time.monotonic()):
+                    self.drops.drop(old[1], f"a {old[0]} with no room to wait")
+
+    def _take(self, entry):
+        """(Under the lock.) The newest world state of the followed world's episode, or a hello; WAIT if the
+        world's or the agent's token may still be on its way."""
+        kind, key, msg = entry
+        if kind == "hello":
+            if (msg.agent_id, msg.incarnation) == (self.agent_id, self.me):
+                return None
+            why = self.agents.hello(msg)
+            if why not in (None, WAIT):
+                self.drops.drop(key, why)
+            return why
+        episode = self.worlds.bound("world")
+        if msg.episode != episode:
+            if msg.episode not in self.worlds.incarnations("world"):
+                return WAIT  # its world's token may be on its way
+            self.drops.drop(key, f"a world state of episode {msg.episode}, not {episode} (a second world)")
+            return None
+        latest = self._latest
+        if latest is None or latest.episode != msg.episode or msg.tick > latest.tick:
+            self._latest, self._latest_at = msg, time.perf_counter()
+            self._new.notify()
+        elif msg.tick == latest.tick:
+            self._repeat = True
+            self._new.notify()
+        return None
 
     def _on_summary(self, sample) -> None:
-        self.episode_over = True
+        try:
+            episode = read_summary(sample.payload.to_bytes())["episode"]
+        except MessageError as exc:
+            self.drops.drop(str(sample.key_expr), str(exc))
+            return
+        with self._new:
+            current = self.worlds.bound("world")
+        if episode == self.episode or episode == current:
+            self.episode_over = True
+        else:
+            self.drops.drop(str(sample.key_expr), f"the summary of episode {episode}")
 
-    def _on_coordinator(self, sample) -> None:
-        self.coordinator_alive = not str(sample.kind).endswith("DELETE")
-        if self.coordinator_alive:
-            self._coordinator_seen.set()
+    def _on_hello(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            h = Hello.unpack(sample.payload.to_bytes())
+            if Keys.last_int(key) != h.agent_id:
+                raise MessageError(f"the hello of agent {h.agent_id} on another agent's key")
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
+            return
+        self._offer(("hello", key, h))
 
     def run(self, stopper: Stopper) -> None:
-        done_tick = None
+        done = None  # (episode, tick) answered last
         last_seen = time.monotonic()
         last_hover = 0.0
         while not stopper.stopped:
+            if self.duplicate_of is not None:
+                raise Duplicate(f"agent {self.agent_id} is already running (incarnation {self.duplicate_of}); this one stops")
             with self._new:
-                self._new.wait_for(lambda: self._latest is not None and self._latest.tick != done_tick or stopper.stopped, timeout=0.05)
-                world, received = self._latest, self._latest_at
+                for entry in self.waiting.expired(time.monotonic()):
+                    self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for in {self.waiting.patience:.0f} s")
+            if self._say_hello:
+                self._say_hello = False
+                self.session.put(self.keys.hello(self.agent_id), replace(self.hello, episode=self.episode).pack())
+            with self._new:
+                self._new.wait_for(lambda: self._latest is not None and (self._latest.episode, self._latest.tick) != done
+                                   or self._repeat or stopper.stopped, timeout=0.05)
+                world, received, repeat = self._latest, self._latest_at, self._repeat
+                self._repeat = False
             now = time.monotonic()
-            if world is not None and world.tick != done_tick:
+            if world is not None and (world.episode, world.tick) != done:
                 last_seen = now
-                done_tick = world.tick
-                if world.tick == 0:
-                    self.episode_over = False
-                    self.hunter = Hunter(self.agent_id, self.params)  # a new episode
+                done = (world.episode, world.tick)
+                if world.episode != self.episode:  # a new episode: nothing of the last one carries over
+                    self.episode, self.episode_over = world.episode, False
+                    self.hunter = Hunter(self.agent_id, self.params)
+                    self.no_planning_until = 0.0
                 woke = time.perf_counter()
                 self.answer(world)
                 self.timing.append((woke - received, time.perf_counter() - woke))
+            elif repeat and self._answered is not None and self._answered[0] == done:
+                self._pub.put(self._answered[1])  # the world asked again: our answer (or our done) was lost
+                if self.table.sent_done is not None:
+                    self.session.put(self.keys.claim_op(self.agent_id), self.table.sent_done)
             elif world is not None and now - last_seen > self.stale_after and now - last_hover >= self.params.dt:
                 if self.hovers == 0 and not self.episode_over:
                     log.warning("no world state for %.1f s: hovering", now - last_seen)
                 self.hovers += 1
                 last_hover = now
-                self._pub.put(Setpoint(self.agent_id, world.tick, 0.0, 0.0, 0.0, self.params.height, "hover").pack())
+                self._pub.put(Setpoint(self.agent_id, world.tick, 0.0, 0.0, 0.0, self.params.height, "hover",
+                                       world.episode, self.me).pack())
             if world is not None and now - last_seen <= self.stale_after:
                 self.hovers = 0
 
+    def _once(self, mark, message: str, *args) -> None:
+        if mark not in self._logged:
+            self._logged.add(mark)
+            log.warning(message, *args)
+
     def answer(self, world: WorldState) -> None:
         started = time.perf_counter()
-        if self.agent_id not in set(world.agent_ids.tolist()):
-            return  # not hunting in this state (joining, or the world took it for gone)
-        planning = self.coordinator_alive and (self.lockstep or time.monotonic() >= self.no_planning_until)
-        self.table.begin(world.tick, tuple(int(a) for a in world.agent_ids))
+        with self._new:
+            members = world.agent_ids.tolist()
+            refused = [a for a in members if self.agents.bound(a) is not None and not self.agents.accepted(a)]
+            mine = self.agents.accepted(self.agent_id, self.me)
+            why = {a: self.agents.why_refused(a) for a in refused}
+            own_why = self.agents.why_refused(self.agent_id, self.hello) if not mine else ""
+        if self.agent_id not in members:
+            if not mine:
+                self._once(("self", world.episode), "agent %d is refused by the swarm (%s); its drone does not hunt",
+                           self.agent_id, own_why)
+            return  # not hunting in this state (joining, refused, or the world took it for gone)
+        for a in refused:  # the world should not have listed it: plan with nobody whose paths we cannot derive
+            self._once(("peer", a, world.episode), "agent %d refused (%s): not planning while it hunts", a, why[a])
+        planning = self.coordinator_alive and (self.lockstep or time.monotonic() >= self.no_planning_until) and not refused
+        self.table.begin(world.episode, world.tick)
+        if self.coordinator_alive and not planning:  # nobody waits for an agent that will not plan
+            self.table.done(world.tick, self.agent_id, (ENCIRCLE_CLASS, self.agent_id))
         action = self.hunter.act(world, self.hunter.prepare(world, planning=planning), self.table if planning else NoTable())
         if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
             # The table came too late to be useful: no planning for a while (beta and the brake filter guard);
@@ -202,10 +374,13 @@ class AgentProcess(Shell):
             self.no_planning_until = time.monotonic() + PLANNING_BACKOFF
             if self.table.failed:
                 action = self.hunter.act(world, self.hunter.prepare(world, planning=False), NoTable())
-        sp = action.setpoint
-        self._pub.put(sp.pack())
+        sp = replace(action.setpoint, episode=world.episode, incarnation=self.me)
+        data = sp.pack()
+        self._answered = ((world.episode, world.tick), data)
+        self._pub.put(data)
         self._status.put(Status(self.agent_id, world.tick, sp.mode, action.phi_d, tuple(map(tuple, action.path)),
-                                round((time.perf_counter() - started) * 1e3, 3)).pack())
+                                round((time.perf_counter() - started) * 1e3, 3), world.episode, self.me,
+                                self.drops.snapshot()).pack())
 
     def report(self) -> None:
         if self.timing:
@@ -217,6 +392,21 @@ class AgentProcess(Shell):
         if self._entities:
             self.report()
         super().close()
+
+
+def refuse_if_taken(session, keys: Keys, hello: Hello) -> None:
+    """Before anything else: if another incarnation of this id is alive, show a token for a moment (so the
+    world records the duplicate) and raise Duplicate; the first keeps flying."""
+    others = []
+    for reply in session.liveliness().get(keys.alive_agent_any(hello.agent_id), timeout=1.0):
+        t = keys.token(str(reply.ok.key_expr)) if reply.ok is not None else None
+        if t is not None and t[2] != hello.incarnation:
+            others.append(t[2])
+    if others:
+        token = session.liveliness().declare_token(keys.alive_agent(hello.agent_id, hello.incarnation, hello.fingerprint))
+        time.sleep(0.2)
+        token.undeclare()
+        raise Duplicate(f"agent {hello.agent_id} is already running (incarnation {min(others)}); this one does not start")
 
 
 def warm_up(params: Params) -> None:
@@ -244,9 +434,23 @@ def warm_up(params: Params) -> None:
 
 
 def run(args, params: Params) -> int:
+    if not AGENT_IDS[0] <= args.id <= AGENT_IDS[1]:
+        print(f"hunt agent: error: --id must be within {AGENT_IDS[0]}..{AGENT_IDS[1]}", file=sys.stderr, flush=True)
+        return 2
+    if params.max_tilt_deg > MAX_TILT_DEG:
+        print(f"hunt agent: error: max_tilt_deg {params.max_tilt_deg} is beyond the protocol's {MAX_TILT_DEG} deg", file=sys.stderr, flush=True)
+        return 2
     stopper = Stopper()
-    warm_up(params)
-    with open_session(args) as session, AgentProcess(session, Keys(args.prefix), args.id, params, args.stale_after,
-                                                     args.query_timeout / 1e3, args.lockstep) as proc:
-        proc.run(stopper)
+    keys = Keys(args.prefix)
+    hello = Hello(args.id, incarnation(), code_version(), flat_fields(params))
+    try:
+        with open_session(args) as session:
+            refuse_if_taken(session, keys, hello)
+            warm_up(params)
+            with AgentProcess(session, keys, args.id, params, args.stale_after, args.query_timeout / 1e3,
+                              args.lockstep, hello) as proc:
+                proc.run(stopper)
+    except Duplicate as exc:
+        print(f"hunt agent: error: {exc}", file=sys.stderr, flush=True)
+        return 1
     return 0

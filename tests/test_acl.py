@@ -42,17 +42,17 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
         agent1 = open_cfg(str(tmp_path / "agent-1.json5"))
         radio = open_cfg(str(tmp_path / "radio.json5"))
         coord = open_cfg(str(tmp_path / "coordinator.json5"))
-        q = coord.declare_queryable("hunt/coordinator/turn", lambda query: query.reply(query.key_expr, b"granted"))
-        fake_coord = agent0.declare_queryable("hunt/coordinator/claim", lambda query: query.reply(query.key_expr, b"forged"))
+        q = coord.declare_queryable("hunt/coordinator/turn/*", lambda query: query.reply(query.key_expr, b"granted"))
+        fake_coord = agent0.declare_queryable("hunt/coordinator/claim/*", lambda query: query.reply(query.key_expr, b"forged"))
         time.sleep(0.5)
         agent0.put("hunt/agent/0/setpoint", Setpoint(0, 1, 2.0, 3.0, 0.0, 1.0).pack())
         agent0.put("hunt/agent/1/setpoint", Setpoint(1, 1, 9.0, 9.0, 0.0, 1.0).pack())  # not its drone
         radio.put("hunt/agent/0/setpoint", Setpoint(0, 1, 15.0, 15.0, 0.0, 1.0).pack())  # listens only
         time.sleep(0.5)
         assert [(s.agent_id, s.roll) for s in heard] == [(0, 2.0)]
-        answers = [r.ok.payload.to_bytes() for r in agent0.get("hunt/coordinator/turn", timeout=2.0) if r.ok]
+        answers = [r.ok.payload.to_bytes() for r in agent0.get("hunt/coordinator/turn/0", timeout=2.0) if r.ok]
         assert answers == [b"granted"]
-        forged = [r for r in agent1.get("hunt/coordinator/claim", timeout=1.0) if r.ok]
+        forged = [r for r in agent1.get("hunt/coordinator/claim/1", timeout=1.0) if r.ok]
         assert forged == []  # an agent cannot pose as the coordinator
         with pytest.raises(Exception):  # a stranger with a made-up password is not let in
             bad = json.loads((tmp_path / "agent-1.json5").read_text())
@@ -64,6 +64,45 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
         for s in (radio, coord, agent1, agent0, world):
             s.close()
     finally:
+        router.close()
+
+
+def test_agent_0s_credentials_are_refused_on_agent_3s_keys_puts_queries_and_tokens(tmp_path):
+    """Identity (issue 13): agent I speaks only as I on every key; agent 3 itself gets through on each."""
+    port = free_port()
+    generate(str(tmp_path), 4, prefix="hunt", host="127.0.0.1", port=port)
+    router = open_cfg(str(tmp_path / "router.json5"))
+    sessions = []
+    try:
+        world, coord, agent0, agent3 = (open_cfg(str(tmp_path / f"{r}.json5")) for r in ("world", "coordinator", "agent-0", "agent-3"))
+        sessions = [world, coord, agent0, agent3]
+        heard, tokens = [], []
+        subs = [world.declare_subscriber(f"hunt/agent/3/{k}", lambda s: heard.append((str(s.key_expr), s.payload.to_bytes())))
+                for k in ("setpoint", "status", "hello")]
+        subs.append(coord.declare_subscriber("hunt/agent/3/claim", lambda s: heard.append((str(s.key_expr), s.payload.to_bytes()))))
+        subs += [coord.declare_queryable(f"hunt/coordinator/{k}/*", lambda q: (heard.append((str(q.key_expr), b"asked")),
+                                                                                 q.reply(q.key_expr, b"ok"))) for k in ("turn", "claim")]
+        subs.append(world.liveliness().declare_subscriber("hunt/alive/agent/**", lambda s: tokens.append(str(s.key_expr)), history=True))
+        time.sleep(0.5)
+        for who in (agent0, agent3):
+            tag = b"from 0" if who is agent0 else b"from 3"
+            for k in ("setpoint", "claim", "status", "hello"):
+                who.put(f"hunt/agent/3/{k}", tag)
+            for k in ("turn", "claim"):
+                replies = [r for r in who.get(f"hunt/coordinator/{k}/3", payload=tag, timeout=1.0) if r.ok is not None]
+                assert (len(replies) == 1) == (who is agent3), k
+            subs.append(who.liveliness().declare_token(f"hunt/alive/agent/3/{1 if who is agent0 else 2}/{'0' * 16}"))
+        time.sleep(0.5)
+        assert sorted(k for k, v in heard if v == b"from 3") == sorted(
+            ["hunt/agent/3/setpoint", "hunt/agent/3/claim", "hunt/agent/3/status", "hunt/agent/3/hello"])
+        assert len([k for k, v in heard if v == b"asked"]) == 2  # agent 3's two queries; agent 0's never arrived
+        assert not [k for k, v in heard if v == b"from 0"]
+        assert tokens == [f"hunt/alive/agent/3/2/{'0' * 16}"]  # agent 0 cannot hold agent 3's token
+        for s in subs:
+            s.undeclare()
+    finally:
+        for s in sessions:
+            s.close()
         router.close()
 
 

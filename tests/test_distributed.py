@@ -14,6 +14,9 @@ import uuid
 import msgpack
 import pytest
 
+from world.messages import WorldState
+from world.wire import MessageError
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 HUNT = [os.path.join(os.path.dirname(sys.executable), "hunt")]
 if not os.path.exists(HUNT[0]):
@@ -122,11 +125,18 @@ class Listener:
         ]
 
     def _world(self, sample) -> None:
-        self.time = msgpack.unpackb(sample.payload.to_bytes())["time"]
+        try:
+            self.time = WorldState.unpack(sample.payload.to_bytes()).time
+        except MessageError:
+            pass  # a test's own garbage
 
     def _setpoint(self, sample) -> None:
+        try:
+            sp = msgpack.unpackb(sample.payload.to_bytes())
+        except Exception:
+            return
         with self._lock:
-            self.setpoints.append((time.monotonic(), self.time, msgpack.unpackb(sample.payload.to_bytes())))
+            self.setpoints.append((time.monotonic(), self.time, sp))
 
     def close(self) -> None:
         for s in self.subs:
@@ -200,12 +210,16 @@ def test_garbled_and_foreign_messages_are_dropped_and_counted(tmp_path):
     for key in ("world/state", "agent/0/setpoint", "agent/1/claim", "agent/x/setpoint"):
         s.put(f"{tag}/{key}", b"\x93garbage")
     s.put(f"{tag}/agent/3/setpoint", msgpack.packb({"schema": "someone.else/9", "id": 3}))
-    replies = list(s.get(f"{tag}/coordinator/turn", payload=b"not msgpack", timeout=2.0))
+    replies = list(s.get(f"{tag}/coordinator/turn/0", payload=b"not msgpack", timeout=2.0))
     listener.close()
     out, err = proc.communicate(timeout=240)
     summary = json.loads(out.strip().splitlines()[-1])
     assert proc.returncode == 0 and summary["captured"]
     assert summary["dropped_messages"] == 3  # the world's: two setpoint keys with garbage and the foreign one
+    drops = summary["drops"]
+    assert drops["world"] == {"agent/*/setpoint": 3}
+    assert drops["coordinator"] == {"world/state": 1, "agent/*/claim": 1, "coordinator/turn/*": 1}
+    assert all(drops[f"agent {i}"] == {"world/state": 1} for i in range(5))
     assert replies and replies[0].err is not None  # the coordinator answered the garbage query with an error
     assert "Traceback" not in err
     code, ref, _ = hunt("sim", "--inprocess", "--json", *flags)

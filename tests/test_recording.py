@@ -53,13 +53,31 @@ def test_messages_validate_against_their_schemas(recorded):
         for schema, channel, message in reader.iter_messages():
             assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
             seen.setdefault(schema.name, []).append((json.loads(schema.data), json.loads(message.data)))
-    assert {"hunt.world_state/1", "hunt.setpoint/1", "hunt.claim/1", "hunt.agent_status/1", "foxglove.SceneUpdate"} <= set(seen)
+    assert {"hunt.world_state/2", "hunt.setpoint/2", "hunt.claim/2", "hunt.agent_status/2", "hunt.hello/1", "hunt.round/1",
+            "foxglove.SceneUpdate"} <= set(seen)
     for name, items in seen.items():
         for schema, message in items[:: max(1, len(items) // 20)]:
             jsonschema.validate(message, schema)
-    bad = dict(seen["hunt.world_state/1"][0][1], tick="three")
+    bad = dict(seen["hunt.world_state/2"][0][1], tick="three")
     with pytest.raises(jsonschema.ValidationError):
-        jsonschema.validate(bad, seen["hunt.world_state/1"][0][0])
+        jsonschema.validate(bad, seen["hunt.world_state/2"][0][0])
+
+
+def test_the_coordinators_decisions_are_in_the_file_every_turn_and_grant_with_round_and_priorities(recorded):
+    from coordinator.messages import RoundRecord
+
+    path, tag, summary = recorded
+    msgs = list(recording.read_messages(path))
+    records = [RoundRecord.from_dict(m.message) for m in msgs if m.topic == f"{tag}/coordinator/round"]
+    ticks = round(summary["sim_time"] / 0.1)
+    assert [r.round for r in records] == list(range(ticks)) and all(r.complete for r in records)
+    assert {r.episode for r in records} == {summary["episode"]}
+    for r in records:
+        assert sorted(d.agent_id for d in r.decisions if d.op == "done") == list(r.members) == list(range(5))
+        assert sorted(p[1] for p in r.priorities) == list(range(5))
+    planners = {m.message["tick"]: m.message["id"] for m in msgs if m.topic.endswith("/status") and m.message["mode"] == "plan"}
+    turns = {(r.round, d.agent_id) for r in records for d in r.decisions if d.op == "turn" and d.ok}
+    assert planners and {(t, a) for t, a in planners.items()} <= turns  # every plan came with a granted turn
 
 
 def test_replay_republishes_equal_messages(recorded, tmp_path):

@@ -9,14 +9,28 @@ from coordinator.turns import Rounds
 from world.wire import MessageError
 
 MEMBERS = (0, 1, 2)
+ARENA = (10.0, 10.0)
 
 
-def op(kind, agent, cls, cells=(), rnd=7):
-    return ClaimOp(kind, rnd, agent, (cls, agent), MEMBERS, tuple(cells))
+def op(kind, agent, cls, cells=(), rnd=7, episode=0):
+    return ClaimOp(kind, rnd, agent, (cls, agent), tuple(cells), episode)
 
 
 def path(x, n=4):
     return [(x, y) for y in range(n)]
+
+
+class Rounds(Rounds):
+    """The real turn order, with the world states of rounds 0..29 and the shell's check before each op."""
+
+    def __init__(self, members=MEMBERS, **kw) -> None:
+        super().__init__(**kw)
+        for tick in range(30):
+            self.world(tick, members, ARENA)
+
+    def handle(self, o, token=None, now=0.0):
+        assert self.problem(o) is None, self.problem(o)
+        return super().handle(o, token, now)
 
 
 def test_a_planner_is_answered_only_after_every_better_ranked_member_is_done():
@@ -71,12 +85,11 @@ def test_old_rounds_and_strangers_are_refused_and_a_new_round_resets():
     r = Rounds()
     r.handle(op("turn", 1, 1), token="old")
     out = r.handle(op("done", 0, 0, rnd=8))  # round 8 starts: round 7's waiting query is refused
-    assert ("old", Grant(7, False)) in out
+    assert ("old", Grant(7, False, reason="old round")) in out
     (_, g), = r.handle(op("turn", 1, 1, rnd=6), token="stale")
     assert not g.ok
-    stranger = ClaimOp("turn", 8, 9, (1, 9), MEMBERS, ())
-    (_, g), = r.handle(stranger, token="x")
-    assert not g.ok
+    stranger = ClaimOp("turn", 8, 9, (1, 9))
+    assert r.problem(stranger) == "not a member"  # the shell refuses it (and counts it) without a turn
 
 
 def test_a_dead_member_is_dropped_its_claims_freed_and_the_round_goes_on():
@@ -96,7 +109,8 @@ def test_a_dead_member_is_dropped_its_claims_freed_and_the_round_goes_on():
 def test_claim_message_rejects_garbage():
     import pytest
 
-    for data in (b"", b"\x93garbage", ClaimOp("fly", 1, 1, (0, 1)).pack(), b"\x81\xa6schema\xa5other"):
+    for data in (b"", b"\x93garbage", ClaimOp("fly", 1, 1, (0, 1)).pack(), b"\x81\xa6schema\xa5other",
+                 ClaimOp("done", 1, 1, (0, 2)).pack(), ClaimOp("done", 1, 1, (-1, 1)).pack(), ClaimOp("claim", 1, 1, (1, 1)).pack()):
         with pytest.raises(MessageError):
             ClaimOp.unpack(data)
     o = op("claim", 1, 1, path(2))
@@ -135,3 +149,87 @@ def test_a_planner_derives_the_non_planners_claims_the_table_would_hold():
     derived = derived_claims(world.tick, [it.priority for it in intents], intents[4].forecast.agent_cells)
     assert [(c.agent_id, c.priority) for c in derived] == [(c.agent_id, c.priority) for c in expected]
     assert all(np.array_equal(a.cells, b.cells) for a, b in zip(derived, expected))
+
+
+def test_a_far_future_round_is_refused_and_the_next_hundred_turns_are_granted():
+    """Probe 1: one op with an enormous round used to move the table there, so every later op was old."""
+    import pytest
+
+    r = Rounds()
+    with pytest.raises(MessageError):  # beyond every tick: not even a message
+        ClaimOp.unpack(ClaimOp("done", 2**62, 0, (0, 0)).pack())
+    r.handle(op("done", 0, 0, rnd=5))
+    forged = op("turn", 1, 1, rnd=10**6)  # a round whose world state never came
+    assert r.problem(forged) == "unknown round"
+    assert r.round == 5 and r.table.round_id is None  # nothing touched
+    granted = 0
+    for rnd in range(6, 30):
+        out = r.handle(op("done", 0, 0, rnd=rnd)) + r.handle(op("done", 2, 0, rnd=rnd))
+        out += r.handle(op("turn", 1, 1, rnd=rnd), token=rnd) + r.handle(op("done", 1, 1, rnd=rnd))
+        granted += sum(g.ok for t, g in out if t == rnd)
+    assert granted == 24
+
+
+def test_an_op_of_another_episode_touches_nothing():
+    r = Rounds(episode=5)
+    assert r.problem(op("done", 0, 0, episode=4)) == "other episode"
+    assert r.problem(op("done", 0, 0, episode=5)) is None
+    assert r.round is None
+
+
+def test_members_come_from_the_world_state_so_a_made_up_member_never_stalls_a_round():
+    """Probe 2: an agent could name a member that does not exist; now the world state says who the members are."""
+    r = Rounds(members=(0, 1))
+    out = r.handle(op("done", 0, 0))
+    out += r.handle(op("turn", 1, 1), token="q1")
+    assert [t for t, g in out if g.ok] == ["q1"]
+    assert r.problem(op("done", 9, 0)) == "not a member"
+
+
+def test_a_claim_off_the_grid_or_jumping_cells_is_refused():
+    r = Rounds()
+    r.handle(op("done", 0, 0))
+    r.handle(op("turn", 1, 1), token="q")
+    assert r.problem(op("claim", 1, 1, [(39, 39), (40, 39)])) == "bad cells"  # 10 m / 0.25 m: cells 0..39
+    assert r.problem(op("claim", 1, 1, [(3, 3), (5, 3)])) == "bad cells"  # two cells in one layer
+    assert r.problem(op("claim", 1, 1, [(3, 3), (4, 4), (4, 4)])) is None
+
+
+def test_a_silent_member_is_skipped_at_once_in_the_rounds_after_until_it_speaks():
+    """Probe 5: the realtime deadline skipped a silent agent in every round, 40 ms each; now only once."""
+    r = Rounds(lockstep=False)
+    r.handle(op("done", 0, 0, rnd=1))
+    r.handle(op("turn", 2, 1, rnd=1), token="q")
+    (token, grant), = r.drop(1, release=False, why="silent")  # the shell's deadline: agent 1 said nothing
+    assert token == "q" and grant.ok
+    r.handle(op("done", 2, 1, rnd=1))
+    r.handle(op("done", 0, 0, rnd=2))
+    (token, grant), = r.handle(op("turn", 2, 1, rnd=2), token="q2")  # agent 1 is not waited for
+    assert token == "q2" and grant.ok and r.records[-1].round == 1
+    r.handle(op("done", 2, 1, rnd=2))
+    assert dict(r.records[-1].skipped) == {1: "quiet"}
+    r.handle(op("done", 1, 0, rnd=3))  # it speaks again: a member like any other
+    assert r.handle(op("turn", 2, 1, rnd=3), token="q3") == []  # waits for agent 0 now
+
+
+def test_lockstep_waits_for_a_member_it_skipped_never():
+    r = Rounds(lockstep=True)
+    r.drop(1, release=False, why="silent")
+    assert r.quiet == set()
+
+
+def test_every_round_leaves_a_record_of_its_turns_and_grants():
+    r = Rounds()
+    r.handle(op("done", 0, 0), now=0.0)
+    r.handle(op("turn", 1, 1), token="q", now=0.001)
+    r.handle(op("claim", 1, 1, path(5)), token="c", now=0.002)
+    r.handle(op("done", 1, 1), now=0.003)
+    r.handle(op("turn", 2, 1), token="q2", now=0.004)
+    r.handle(op("done", 2, 1), now=0.005)
+    rec, = r.records
+    assert rec.complete and rec.round == 7 and rec.members == (0, 1, 2)
+    assert rec.priorities == ((0, 0), (1, 1), (1, 2))
+    assert [(d.agent_id, d.op, d.ok) for d in rec.decisions] == [
+        (0, "done", True), (1, "turn", True), (1, "claim", True), (1, "done", True), (2, "turn", True), (2, "done", True)]
+    assert [c.agent_id for c in rec.claims] == [1]
+    assert (rec.decisions[1].at, rec.decisions[1].answered) == (1.0, 4.0)  # agent 2 unheard until 4 ms

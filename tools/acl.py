@@ -3,8 +3,11 @@
 Writes a router configuration with user/password authentication and access control (deny by default), one
 client configuration per role (world, coordinator, agent-<i>, recorder, radio) with its own credentials, the
 password dictionary, and with `--tls` a CA, the router's certificate and TLS endpoints (openssl). The rules:
-only agent i puts on `<p>/agent/i/**` (its setpoints, claims, status); only the world puts on `<p>/world/**`;
-only the coordinator answers `<p>/coordinator/**`; the radio and the recorder only listen.
+agent i speaks only as agent i, on every key: it puts only on `<p>/agent/i/**` (setpoints, claims, status,
+hello), asks only `<p>/coordinator/turn/i` and `<p>/coordinator/claim/i`, and holds only `<p>/alive/agent/i/**`;
+only the world puts on `<p>/world/**` and holds `<p>/alive/world/*`; only the coordinator answers
+`<p>/coordinator/*/*`, puts `<p>/coordinator/round` and holds `<p>/alive/coordinator/*`; the radio and the
+recorder only listen.
 Run the router with `hunt router --config DIR/router.json5` and each program with `--config DIR/<role>.json5`.
 """
 
@@ -28,15 +31,18 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
     # rules on data (put, query, reply) are what protect the drones.
     hear_alive = {"liveliness_token": [f"{p}/alive/**"], "declare_subscriber": [f"{p}/**"], "declare_queryable": [f"{p}/**"],
                   "declare_liveliness_subscriber": [f"{p}/alive/**"]}
+    queries = [f"{p}/coordinator/turn/*", f"{p}/coordinator/claim/*"]
+    to_world = [f"{p}/agent/*/setpoint", f"{p}/agent/*/status", f"{p}/agent/*/hello", f"{p}/coordinator/round"]
+    to_coordinator = [f"{p}/agent/*/claim", f"{p}/agent/*/hello", f"{p}/world/state"]
     out = {
         "world": (
-            {"put": [f"{p}/world/**"], "declare_subscriber": [f"{p}/agent/*/setpoint"], "liveliness_token": [f"{p}/alive/world"], **listen_alive},
-            {"put": [f"{p}/agent/*/setpoint"], **hear_alive, "reply": [f"{p}/alive/**"]},
+            {"put": [f"{p}/world/**"], "declare_subscriber": to_world, "liveliness_token": [f"{p}/alive/world/*"], **listen_alive},
+            {"put": to_world, **hear_alive, "reply": [f"{p}/alive/**"]},
         ),
         "coordinator": (
-            {"declare_queryable": [f"{p}/coordinator/*"], "reply": [f"{p}/coordinator/*"], "declare_subscriber": [f"{p}/agent/*/claim"],
-             "liveliness_token": [f"{p}/alive/coordinator"], **listen_alive},
-            {"query": [f"{p}/coordinator/*"], "put": [f"{p}/agent/*/claim"], **hear_alive, "reply": [f"{p}/alive/**"]},
+            {"declare_queryable": queries, "reply": queries, "put": [f"{p}/coordinator/round"], "declare_subscriber": to_coordinator,
+             "liveliness_token": [f"{p}/alive/coordinator/*"], **listen_alive},
+            {"query": queries, "put": to_coordinator, **hear_alive, "reply": [f"{p}/alive/**"]},
         ),
         "recorder": (
             {"declare_subscriber": [f"{p}/**"], "liveliness_token": [f"{p}/alive/recorder"], **listen_alive},
@@ -48,10 +54,11 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
         ),
     }
     for i in range(n_agents):
+        own = [f"{p}/coordinator/turn/{i}", f"{p}/coordinator/claim/{i}"]  # an agent asks as itself only
         out[f"agent-{i}"] = (
-            {"put": [f"{p}/agent/{i}/**"], "query": [f"{p}/coordinator/*"], "declare_subscriber": [f"{p}/world/**"],
-             "liveliness_token": [f"{p}/alive/agent/{i}"], **listen_alive},
-            {"put": [f"{p}/world/**"], "reply": [f"{p}/coordinator/*", f"{p}/alive/**"], **hear_alive},
+            {"put": [f"{p}/agent/{i}/**"], "query": own, "declare_subscriber": [f"{p}/world/**", f"{p}/agent/*/hello"],
+             "liveliness_token": [f"{p}/alive/agent/{i}/**"], **listen_alive},
+            {"put": [f"{p}/world/**", f"{p}/agent/*/hello"], "reply": own + [f"{p}/alive/**"], **hear_alive},
         )
     return out
 

@@ -21,9 +21,12 @@ import time
 
 import msgpack
 
+from agent.messages import Roster
 from tools.faults import Fault
 from tools.net import Keys, Stopper, open_session
 from world import scenario_file
+from world.messages import TIMES
+from world.wire import ID_RANGE, integer, number
 
 log = logging.getLogger("hunt")
 GRACE = 3.0  # s a child gets to exit after SIGTERM
@@ -46,6 +49,8 @@ class Swarm:
         self.session = None
         self.injected: list[dict] = []
         self.world_time = 0.0
+        self.worlds = Roster()
+        self._subs: list = []
         self._time_changed = threading.Condition()
 
     def zenoh_flags(self) -> list[str]:
@@ -114,12 +119,23 @@ class Swarm:
         self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
                              "--start-timeout", "60" if a.external_agent else "30",
                              "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
-        self._sub = self.session.declare_subscriber(Keys(a.prefix).world_state, self._on_world)
+        keys = Keys(a.prefix)
+        self._subs = [self.session.liveliness().declare_subscriber(keys.alive_worlds, self._on_world_token, history=True),
+                      self.session.declare_subscriber(keys.world_state, self._on_world)]
+
+    def _on_world_token(self, sample) -> None:
+        t = Keys(self.args.prefix).token(str(sample.key_expr))
+        if t is not None and t[0] == "world":
+            (self.worlds.gone if str(sample.kind).endswith("DELETE") else self.worlds.appeared)("world", t[2])
 
     def _on_world(self, sample) -> None:
-        """Only the episode time is needed (for the fault schedule): no full decode on every tick."""
+        """Only the episode time is needed (for the fault schedule), of the world's own episode: no full
+        decode on every tick."""
         try:
-            t = float(msgpack.unpackb(sample.payload.to_bytes(), raw=False)["time"])
+            d = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            if integer(d, "episode", ID_RANGE) != self.worlds.bound("world"):
+                return
+            t = number(d, "time", TIMES)
         except Exception:
             return
         with self._time_changed:
@@ -195,8 +211,8 @@ class Swarm:
             except subprocess.TimeoutExpired:
                 recorder.kill()
                 recorder.wait()
-        if getattr(self, "_sub", None) is not None:
-            self._sub.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
         if self.session is not None:
             self.session.close()
         shutil.rmtree(self.tmp, ignore_errors=True)

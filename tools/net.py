@@ -8,6 +8,7 @@ import json
 import logging
 import signal
 import threading
+import time
 
 LEASE_MS = 1000  # transport lease: a frozen process is noticed in about 0.8 s (../shared/notes/zenoh.md)
 log = logging.getLogger("hunt")
@@ -66,7 +67,8 @@ def _first_line(exc: Exception) -> str:
 
 
 class Keys:
-    """Every key of a swarm (docs/protocol.md)."""
+    """Every key of a swarm (docs/protocol.md). Liveliness tokens name their holder's incarnation (the world's is
+    its episode), and an agent's its fingerprint too, so two holders of one name are two tokens, not one."""
 
     def __init__(self, prefix: str = "hunt") -> None:
         p = prefix.strip("/")
@@ -76,12 +78,15 @@ class Keys:
         self.world_poses = f"{p}/world/poses"
         self.setpoints = f"{p}/agent/*/setpoint"
         self.claims_ops = f"{p}/agent/*/claim"
-        self.turn = f"{p}/coordinator/turn"
-        self.claim = f"{p}/coordinator/claim"
+        self.statuses = f"{p}/agent/*/status"
+        self.hellos = f"{p}/agent/*/hello"
+        self.turns = f"{p}/coordinator/turn/*"
+        self.claims = f"{p}/coordinator/claim/*"
+        self.coordinator_round = f"{p}/coordinator/round"
         self.alive = f"{p}/alive/**"
-        self.alive_agents = f"{p}/alive/agent/*"
-        self.alive_world = f"{p}/alive/world"
-        self.alive_coordinator = f"{p}/alive/coordinator"
+        self.alive_agents = f"{p}/alive/agent/**"
+        self.alive_worlds = f"{p}/alive/world/**"
+        self.alive_coordinators = f"{p}/alive/coordinator/**"
         self.alive_recorder = f"{p}/alive/recorder"
         self.everything = f"{p}/**"
 
@@ -94,8 +99,26 @@ class Keys:
     def claim_op(self, agent_id: int) -> str:
         return f"{self.prefix}/agent/{agent_id}/claim"
 
-    def alive_agent(self, agent_id: int) -> str:
-        return f"{self.prefix}/alive/agent/{agent_id}"
+    def hello(self, agent_id: int) -> str:
+        return f"{self.prefix}/agent/{agent_id}/hello"
+
+    def turn(self, agent_id: int) -> str:
+        return f"{self.prefix}/coordinator/turn/{agent_id}"
+
+    def claim(self, agent_id: int) -> str:
+        return f"{self.prefix}/coordinator/claim/{agent_id}"
+
+    def alive_agent(self, agent_id: int, incarnation: int, fingerprint: str) -> str:
+        return f"{self.prefix}/alive/agent/{agent_id}/{incarnation}/{fingerprint}"
+
+    def alive_agent_any(self, agent_id: int) -> str:
+        return f"{self.prefix}/alive/agent/{agent_id}/**"
+
+    def alive_coordinator(self, incarnation: int) -> str:
+        return f"{self.prefix}/alive/coordinator/{incarnation}"
+
+    def alive_world(self, episode: int) -> str:
+        return f"{self.prefix}/alive/world/{episode}"
 
     @staticmethod
     def last_int(key: str) -> int | None:
@@ -103,11 +126,61 @@ class Keys:
         parts = str(key).split("/")
         for i, part in enumerate(parts[:-1]):
             if part == "agent":
-                try:
-                    return int(parts[i + 1])
-                except ValueError:
-                    return None
+                return _decimal(parts[i + 1])
         return None
+
+    def query_id(self, key: str) -> int | None:
+        """The agent id at the end of `<p>/coordinator/turn/<id>` or `.../claim/<id>`."""
+        return _decimal(str(key).rsplit("/", 1)[-1])
+
+    def token(self, key: str) -> tuple | None:
+        """A liveliness token's (role, name, incarnation, fingerprint): ("agent", id, inc, fp), ("coordinator",
+        "coordinator", inc, ""), ("world", "world", episode, ""); None for a key that is not one of ours."""
+        parts = str(key)[len(self.prefix) + 1:].split("/")
+        if parts[:2] == ["alive", "agent"] and len(parts) == 5:
+            agent, inc, fp = _decimal(parts[2]), _decimal(parts[3]), parts[4]
+            if agent is not None and inc is not None and len(fp) == 16 and all(c in "0123456789abcdef" for c in fp):
+                return "agent", agent, inc, fp
+        elif parts[:1] == ["alive"] and len(parts) == 3 and parts[1] in ("coordinator", "world"):
+            inc = _decimal(parts[2])
+            if inc is not None:
+                return parts[1], parts[1], inc, ""
+        return None
+
+    def pattern(self, key: str) -> str:
+        """The key expression a key belongs to, for the drop counts: ids and incarnations become `*`."""
+        parts = str(key)[len(self.prefix) + 1:].split("/") if str(key).startswith(self.prefix + "/") else ["?"]
+        if parts[0] == "agent" and len(parts) >= 2:
+            parts[1] = "*"
+        elif parts[0] == "coordinator" and len(parts) >= 3:
+            parts[2] = "*"
+        elif parts[0] == "alive" and len(parts) > 2:
+            parts = parts[:2] + ["**"]
+        return "/".join(parts)[:64]
+
+
+def _decimal(text: str) -> int | None:
+    """A non-negative decimal within the id range (2^53), or None."""
+    if not text.isdigit() or len(text) > 16 or not text.isascii():
+        return None
+    value = int(text)
+    return value if value < 2**53 else None
+
+
+def incarnation() -> int:
+    """This process's incarnation: microseconds since the epoch at start (unique, and ordered by start)."""
+    return time.time_ns() // 1000
+
+
+def declare_visible_token(session, key: str, timeout: float = 1.0):
+    """A liveliness token, returned once the router answers for it: a token's declaration may reach another
+    session after a put sent just after it, so what vouches for messages is declared and seen first."""
+    token = session.liveliness().declare_token(key)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.2)):
+            break
+    return token
 
 
 class Shell:
@@ -159,15 +232,24 @@ def setup_logging(role: str, verbose: bool = False) -> None:
 
 
 class DropCounter:
-    """Garbled or foreign messages: dropped, counted, warned about (the first few per key, then every 100th)."""
+    """Garbled, foreign, out-of-range or misaddressed messages: dropped, counted by key expression (`Keys.pattern`),
+    warned about (the first few, then every 100th)."""
 
-    def __init__(self) -> None:
+    def __init__(self, keys: Keys | None = None) -> None:
+        self.keys = keys
         self.count = 0
+        self.by_key: dict[str, int] = {}
         self._lock = threading.Lock()
 
     def drop(self, key: str, reason: str) -> None:
+        pattern = self.keys.pattern(key) if self.keys is not None else str(key)[:64]
         with self._lock:
             self.count += 1
             n = self.count
+            self.by_key[pattern] = self.by_key.get(pattern, 0) + 1
         if n <= 5 or n % 100 == 0:
             log.warning("dropped a message on %s (%s); %d dropped so far", key, reason, n)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.by_key)

@@ -16,10 +16,11 @@ import math
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from agent.dynamics import MAX_TILT_DEG
 from agent.messages import Setpoint
+from world.messages import Poses
 from world.wire import MessageError
 from tools.net import DropCounter, Keys, Stopper, open_session
 from world.robots import Robot, RobotConfig
@@ -60,7 +61,7 @@ class DroneLink:
         pitch = max(-self.max_tilt, min(self.max_tilt, sp.pitch))
         if (roll, pitch) != (sp.roll, sp.pitch):
             self.clamped += 1
-        self.last = Setpoint(sp.agent_id, sp.tick, roll, pitch, sp.yaw_rate, sp.height, sp.mode)
+        self.last = replace(sp, roll=roll, pitch=pitch)
         self.last_at = now
 
     def land(self, now: float) -> None:
@@ -125,6 +126,7 @@ class Bridge:
         self.config, self.links, self.period = config, links, 1.0 / rate
         self.drops = DropCounter()
         self.unknown: set[int] = set()
+        self.incarnation: dict[int, int] = {}  # agent -> the incarnation whose setpoints it flies
         self._lock = threading.Lock()
 
     def on_setpoint(self, data: bytes, key: str, now: float | None = None) -> None:
@@ -143,6 +145,11 @@ class Bridge:
                 log.warning("setpoints for agent %d, which no robot in %s is: ignored", sp.agent_id, self.config.source)
             return
         with self._lock:
+            bound = self.incarnation.get(sp.agent_id)
+            if bound is not None and bound != sp.incarnation and now - link.last_at <= SILENCE_S:
+                self.drops.drop(key, f"a second incarnation of agent {sp.agent_id} ({sp.incarnation}); {bound} flies")
+                return
+            self.incarnation[sp.agent_id] = sp.incarnation  # the first; or a new one after the old went silent
             link.take(sp, now)
 
     def on_poses(self, poses: dict) -> None:
@@ -213,8 +220,6 @@ def connect_crazyflie(robot: Robot, timeout: float = 10.0):
 
 
 def run(args) -> int:
-    import msgpack
-
     from world import robots as rb
 
     config = rb.load(args.robots)
@@ -241,9 +246,9 @@ def run(args) -> int:
 
     def poses(sample):
         try:
-            bridge.on_poses(msgpack.unpackb(sample.payload.to_bytes(), raw=False)["bodies"])
-        except Exception as exc:
-            bridge.drops.drop(str(sample.key_expr), f"bad poses: {type(exc).__name__}")
+            bridge.on_poses(Poses.unpack(sample.payload.to_bytes()).bodies)
+        except MessageError as exc:
+            bridge.drops.drop(str(sample.key_expr), str(exc))
 
     try:
         with open_session(args) as session:

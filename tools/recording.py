@@ -19,9 +19,9 @@ from typing import Iterator
 
 import msgpack
 
-from agent.messages import CLAIM_SCHEMA, STATUS_SCHEMA, SCHEMA as SETPOINT_SCHEMA, ClaimOp, Setpoint, Status
-from world.messages import SCHEMA as WORLD_SCHEMA, WorldState
-from world.process import SUMMARY_SCHEMA
+from agent.messages import CLAIM_SCHEMA, HELLO_SCHEMA, STATUS_SCHEMA, SCHEMA as SETPOINT_SCHEMA, ClaimOp, Hello, Setpoint, Status
+from coordinator.messages import ROUND_SCHEMA, RoundRecord
+from world.messages import POSES_SCHEMA, SCHEMA as WORLD_SCHEMA, SUMMARY_SCHEMA, Poses, WorldState
 
 FLUSH_EVERY = 0.2  # s
 SCENE_TOPIC = "/scene"
@@ -34,6 +34,9 @@ _SCHEMAS = {
     SETPOINT_SCHEMA: Setpoint.json_schema,
     CLAIM_SCHEMA: ClaimOp.json_schema,
     STATUS_SCHEMA: Status.json_schema,
+    HELLO_SCHEMA: Hello.json_schema,
+    ROUND_SCHEMA: RoundRecord.json_schema,
+    POSES_SCHEMA: Poses.json_schema,
     SUMMARY_SCHEMA: lambda: {"title": SUMMARY_SCHEMA, "type": "object", "description": "An episode's summary (docs/protocol.md)",
                              "properties": {"schema": {"const": SUMMARY_SCHEMA}, "captured": {"type": "boolean"}}, "required": ["schema"]},
     RAW_SCHEMA: lambda: {"title": RAW_SCHEMA, "type": "object", "description": "A payload that was not the key's message",
@@ -47,12 +50,13 @@ _SCHEMAS = {
 def expected_schema(key: str) -> str | None:
     """The message a key carries (docs/protocol.md); None for keys this project does not define."""
     parts = key.split("/")
-    if key.endswith("/world/state"):
-        return WORLD_SCHEMA
-    if key.endswith("/world/summary"):
-        return SUMMARY_SCHEMA
+    if len(parts) >= 2:
+        found = {("world", "state"): WORLD_SCHEMA, ("world", "summary"): SUMMARY_SCHEMA, ("world", "poses"): POSES_SCHEMA,
+                 ("coordinator", "round"): ROUND_SCHEMA}.get((parts[-2], parts[-1]))
+        if found:
+            return found
     if len(parts) >= 3 and parts[-3] == "agent":
-        return {"setpoint": SETPOINT_SCHEMA, "claim": CLAIM_SCHEMA, "status": STATUS_SCHEMA}.get(parts[-1])
+        return {"setpoint": SETPOINT_SCHEMA, "claim": CLAIM_SCHEMA, "status": STATUS_SCHEMA, "hello": HELLO_SCHEMA}.get(parts[-1])
     return None
 
 

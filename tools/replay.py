@@ -1,6 +1,8 @@
 """`hunt replay FILE.mcap`: republish the recorded Zenoh messages with their original spacing (log times),
 `--speed` times faster, only those whose key matches `--key`; each payload is the msgpack of the recorded
-JSON, which decodes equal to the original message. Garbled originals (`_raw/...`) are replayed byte for byte."""
+JSON, which decodes equal to the original message. Garbled originals (`_raw/...`) are replayed byte for byte.
+While it replays the world states of an episode it holds that world's token (`<p>/alive/world/<episode>`), so
+agents on the bench follow the replayed episode as they would the live one."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import time
 import msgpack
 
 from tools import recording
-from tools.net import Stopper, open_session
+from tools.net import Keys, Stopper, open_session
 
 
 def key_matches(key: str, pattern: str) -> bool:
@@ -37,6 +39,21 @@ def messages_to_replay(path: str, pattern: str | None):
             yield r.log_time, key, payload
 
 
+def hold_world_token(session, tokens: dict, key: str, payload: bytes) -> None:
+    """Hold the token of the episode this world state belongs to (and no longer the last one's)."""
+    prefix = key[: -len("/world/state")]
+    try:
+        episode = int(msgpack.unpackb(payload, raw=False)["episode"])
+    except Exception:
+        return
+    held = tokens.get(prefix)
+    if held is None or held[0] != episode:
+        if held is not None:
+            held[1].undeclare()
+        tokens[prefix] = (episode, session.liveliness().declare_token(Keys(prefix).alive_world(episode)))
+        time.sleep(0.05)  # the token before the states it vouches for
+
+
 def run(args) -> int:
     import os
 
@@ -55,12 +72,17 @@ def run(args) -> int:
     with open_session(args) as session:
         time.sleep(args.wait)  # let subscribers find this session
         start_wall, start_log = time.monotonic(), items[0][0]
+        tokens: dict[str, tuple] = {}  # prefix -> (episode, token)
         for log_time, key, payload in items:
             due = start_wall + (log_time - start_log) / 1e9 / args.speed
             if stopper.wait(max(0.0, due - time.monotonic())):
                 break
+            if key.endswith("/world/state"):
+                hold_world_token(session, tokens, key, payload)
             session.put(key, payload)
             sent += 1
         time.sleep(0.2)
+        for _, token in tokens.values():
+            token.undeclare()
     print(f"replayed {sent} of {len(items)} messages from {args.file}")
     return 130 if stopper.stopped else 0

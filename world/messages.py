@@ -2,6 +2,7 @@
 
 The world is its producer, so its schema lives here. On the wire it is a msgpack map (see docs/protocol.md);
 in memory it carries numpy arrays so the agent's core can use it directly. Units: metres, seconds, radians.
+`episode` is the world process's (0 in-process); every field is checked against the bounds below on decoding.
 """
 
 from __future__ import annotations
@@ -10,9 +11,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from world.wire import BOOL, INT, NUM, MessageError, array, decode, from_dict, obj, pack
+from world.wire import (
+    AGENT_IDS, BOOL, ID_RANGE, MAX_AGENTS, NUM, TICKS, MessageError, array, decode, flag, floats, from_dict, int_in,
+    integer, ints, items, num_in, number, obj, pack,
+)
 
-SCHEMA = "hunt.world_state/1"
+SCHEMA = "hunt.world_state/2"
+ARENA = (0.1, 1000.0)  # m, width and height
+MAX_OBSTACLES = 1000
+SPEED = 50.0  # m/s, |vx|, |vy| of anything
+ACCELERATION = 100.0  # m/s^2, |ax|, |ay|
+RADII = (1e-3, 100.0)  # m, obstacles (and hovering drones)
+AGENT_RADII = (1e-3, 5.0)  # m
+RING_RADII = (1e-3, 1000.0)  # m
+EPS_PHI = (0.0, 3.1416)  # rad
+TIMES = (0.0, 1e9)  # s
 
 
 @dataclass(frozen=True)
@@ -45,6 +58,7 @@ class WorldState:
     basis_tick: int = 0
     basis_agent_positions: np.ndarray | None = None  # (N, 2); None: this state's own positions
     basis_target_position: np.ndarray | None = None  # (2,)
+    episode: int = 0  # the world process's episode (0: in-process)
     _index: dict = field(default=None, compare=False, repr=False)
 
     def index_of(self, agent_id: int) -> int:
@@ -68,6 +82,7 @@ class WorldState:
         positions, target = self.assignment_basis()
         return {
             "schema": SCHEMA,
+            "episode": int(self.episode),
             "tick": int(self.tick),
             "time": float(self.time),
             "arena": [float(self.arena[0]), float(self.arena[1])],
@@ -96,45 +111,57 @@ class WorldState:
 
     @staticmethod
     def json_schema() -> dict:
-        xy = array(NUM, 2)
+        xy, v, a = array(NUM, 2), array(num_in((-SPEED, SPEED)), 2), array(num_in((-ACCELERATION, ACCELERATION)), 2)
         return obj({
-            "schema": {"const": SCHEMA}, "tick": INT, "time": NUM, "arena": xy,
-            "ring": obj({"radius": NUM, "eps_r": NUM, "eps_phi": NUM}, "r_d (m), tolerances (m, rad)"),
-            "target": obj({"position": xy, "velocity": xy, "acceleration": xy}, "m, m/s, m/s^2"),
-            "obstacles": obj({"position": array(xy), "velocity": array(xy), "radius": array(NUM)}),
-            "agents": obj({"id": array(INT), "state": array(array(NUM, 6)), "radius": array(NUM)},
-                          "hunting agents: state = x, y, vx, vy, ax, ay"),
+            "schema": {"const": SCHEMA}, "episode": int_in(ID_RANGE), "tick": int_in(TICKS), "time": num_in(TIMES),
+            "arena": array(num_in(ARENA), 2),
+            "ring": obj({"radius": num_in(RING_RADII), "eps_r": NUM, "eps_phi": num_in(EPS_PHI)},
+                        "r_d (m), tolerances (m, rad); eps_r <= r_d"),
+            "target": obj({"position": xy, "velocity": v, "acceleration": a}, "m, m/s, m/s^2; position near the arena"),
+            "obstacles": obj({"position": array(xy, max_items=MAX_OBSTACLES), "velocity": array(v, max_items=MAX_OBSTACLES),
+                              "radius": array(num_in(RADII), max_items=MAX_OBSTACLES)}),
+            "agents": obj({"id": array(int_in(AGENT_IDS), max_items=MAX_AGENTS), "state": array(array(NUM, 6), max_items=MAX_AGENTS),
+                           "radius": array(num_in(AGENT_RADII), max_items=MAX_AGENTS)},
+                          "hunting agents, ids ascending: state = x, y, vx, vy, ax, ay"),
             "stale": BOOL,
-            "basis": obj({"tick": INT, "agent_positions": array(xy), "target_position": xy}, "input of the angle assignment"),
-        }, "The world state of one control tick (m, s, rad)", SCHEMA)
+            "basis": obj({"tick": int_in(TICKS), "agent_positions": array(xy, max_items=MAX_AGENTS), "target_position": xy},
+                         "input of the angle assignment; tick <= the state's tick"),
+        }, "The world state of one control tick (m, s, rad); positions within one arena size of the arena", SCHEMA)
 
     @staticmethod
     def _read(d: dict) -> "WorldState":
-        tgt, obs, ags, ring = d["target"], d["obstacles"], d["agents"], d["ring"]
-        m = len(obs["radius"])
-        n = len(ags["id"])
-        state = WorldState(
-            tick=int(d["tick"]),
-            time=float(d["time"]),
-            arena=(float(d["arena"][0]), float(d["arena"][1])),
-            ring=Ring(float(ring["radius"]), float(ring["eps_r"]), float(ring["eps_phi"])),
-            target_position=_array(tgt["position"], (2,)),
-            target_velocity=_array(tgt["velocity"], (2,)),
-            target_acceleration=_array(tgt["acceleration"], (2,)),
-            obstacle_positions=_array(obs["position"], (m, 2)),
-            obstacle_velocities=_array(obs["velocity"], (m, 2)),
-            obstacle_radii=_array(obs["radius"], (m,)),
-            agent_ids=np.asarray([int(a) for a in ags["id"]], dtype=np.int64),
-            agent_states=_array(ags["state"], (n, 6)),
-            agent_radii=_array(ags["radius"], (n,)),
-            stale=bool(d.get("stale", False)),
-            basis_tick=int(d["basis"]["tick"]),
-            basis_agent_positions=_array(d["basis"]["agent_positions"], (n, 2)),
-            basis_target_position=_array(d["basis"]["target_position"], (2,)),
+        tgt, obs, ags, ring, basis = (items(d, k, 8, dict) for k in ("target", "obstacles", "agents", "ring", "basis"))
+        arena = floats(items(d, "arena", 2), (2,), *ARENA, "arena")
+        lo, hi = -arena, 2 * arena  # positions: within one arena size of the arena
+        m = len(items(obs, "radius", MAX_OBSTACLES))
+        n = len(items(ags, "id", MAX_AGENTS))
+        radius = number(ring, "radius", RING_RADII)
+        tick = integer(d, "tick", TICKS)
+        ids = ints(ags["id"], (n,), *AGENT_IDS, "agent ids")
+        if n > 1 and not np.all(np.diff(ids) > 0):
+            raise MessageError("agent ids not strictly ascending")
+        states = floats(ags["state"], (n, 6), np.r_[lo, -SPEED, -SPEED, -ACCELERATION, -ACCELERATION],
+                        np.r_[hi, SPEED, SPEED, ACCELERATION, ACCELERATION], "agent states")
+        return WorldState(
+            tick=tick,
+            time=number(d, "time", TIMES),
+            arena=(float(arena[0]), float(arena[1])),
+            ring=Ring(radius, number(ring, "eps_r", (0.0, radius)), number(ring, "eps_phi", EPS_PHI)),
+            target_position=floats(tgt["position"], (2,), lo, hi, "target position"),
+            target_velocity=floats(tgt["velocity"], (2,), -SPEED, SPEED, "target velocity"),
+            target_acceleration=floats(tgt["acceleration"], (2,), -ACCELERATION, ACCELERATION, "target acceleration"),
+            obstacle_positions=floats(obs["position"], (m, 2), lo, hi, "obstacle positions"),
+            obstacle_velocities=floats(obs["velocity"], (m, 2), -SPEED, SPEED, "obstacle velocities"),
+            obstacle_radii=floats(obs["radius"], (m,), *RADII, "obstacle radii"),
+            agent_ids=ids,
+            agent_states=states,
+            agent_radii=floats(ags["radius"], (n,), *AGENT_RADII, "agent radii"),
+            stale=flag(d, "stale"),
+            basis_tick=integer(basis, "tick", (0, tick)),
+            basis_agent_positions=floats(basis["agent_positions"], (n, 2), lo, hi, "basis agent positions"),
+            basis_target_position=floats(basis["target_position"], (2,), lo, hi, "basis target position"),
+            episode=integer(d, "episode", ID_RANGE),
         )
-        if len(set(state.agent_ids.tolist())) != n:
-            raise MessageError("duplicate agent ids")
-        return state
 
     @staticmethod
     def from_dict(d: dict) -> "WorldState":
@@ -145,12 +172,67 @@ class WorldState:
         return decode(data, SCHEMA, WorldState._read, "world state")
 
 
-def _array(values, shape: tuple[int, ...]) -> np.ndarray:
-    a = np.asarray(values, dtype=float)
-    if a.size == 0 and 0 in shape:
-        return np.zeros(shape)
-    if a.shape != shape:
-        raise MessageError(f"array of shape {a.shape}, expected {shape}")
-    if not np.all(np.isfinite(a)):
-        raise MessageError("non-finite number")
-    return a
+
+SUMMARY_SCHEMA = "hunt.summary/2"
+MAX_SUMMARY_FIELDS = 64
+
+
+def summary_message(summary: dict, episode: int) -> bytes:
+    """The summary line (`hunt sim --json`) as the message on `<p>/world/summary`."""
+    return pack({"schema": SUMMARY_SCHEMA, **summary, "episode": int(episode)})
+
+
+def _read_summary(d: dict) -> dict:
+    """The fields anything reads are checked (`episode`, `captured`, `sim_time`); the others are for people and
+    bounded by the size of the message."""
+    if len(d) > MAX_SUMMARY_FIELDS:
+        raise MessageError(f"more than {MAX_SUMMARY_FIELDS} fields")
+    integer(d, "episode", ID_RANGE)
+    flag(d, "captured")
+    number(d, "sim_time", TIMES)
+    return d
+
+
+def read_summary(data: bytes) -> dict:
+    return decode(data, SUMMARY_SCHEMA, _read_summary, "summary")
+
+
+POSES_SCHEMA = "hunt.poses/2"
+MAX_BODIES = 256
+POSE_POSITION = 1e3  # m, |x|, |y|, |z|
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Every tracked rigid body's pose, for the radio's extpos: name -> (x, y, z, qx, qy, qz, qw), m and a unit
+    quaternion (mocap source only)."""
+
+    tick: int
+    bodies: dict
+    episode: int = 0
+
+    def pack(self) -> bytes:
+        return pack({"schema": POSES_SCHEMA, "episode": int(self.episode), "tick": int(self.tick),
+                     "bodies": {name: [float(x) for x in p] for name, p in self.bodies.items()}})
+
+    @staticmethod
+    def json_schema() -> dict:
+        return obj({"schema": {"const": POSES_SCHEMA}, "episode": int_in(ID_RANGE), "tick": int_in(TICKS),
+                    "bodies": {"type": "object", "maxProperties": MAX_BODIES, "additionalProperties": array(NUM, 7)}},
+                   "Rigid-body poses: x, y, z (m), qx, qy, qz, qw", POSES_SCHEMA)
+
+    @staticmethod
+    def _read(d: dict) -> "Poses":
+        bodies = {}
+        for name, p in items(d, "bodies", MAX_BODIES, dict).items():
+            if not isinstance(name, str) or not 0 < len(name) <= 64:
+                raise MessageError("a body name that is not a short string")
+            a = floats(p, (7,), np.r_[[-POSE_POSITION] * 3, [-1.0] * 4], np.r_[[POSE_POSITION] * 3, [1.0] * 4], name)
+            if not 0.9 <= float(np.linalg.norm(a[3:])) <= 1.1:
+                raise MessageError(f"{name}: not a unit quaternion")
+            bodies[name] = tuple(a.tolist())
+        return Poses(integer(d, "tick", TICKS), bodies, integer(d, "episode", ID_RANGE))
+
+    @staticmethod
+    def unpack(data: bytes) -> "Poses":
+        return decode(data, POSES_SCHEMA, Poses._read, "poses")

@@ -1,13 +1,19 @@
-"""`hunt world --source sim`: the world as a process. It owns the clock, publishes the world state on
-`<prefix>/world/state`, integrates the setpoints it receives on `<prefix>/agent/*/setpoint`, follows who is
-alive on `<prefix>/alive/agent/*`, scores the episode and at its end publishes and prints the summary.
+"""`hunt world --source sim`: the world as a process. It owns the clock and the episode, publishes the world
+state on `<prefix>/world/state`, integrates the setpoints it receives on `<prefix>/agent/*/setpoint`, follows
+who is alive on `<prefix>/alive/agent/**`, scores the episode and at its end publishes and prints the summary.
 
+Episodes: every world process is one episode, named by its incarnation (`episode`, in its token
+`<prefix>/alive/world/<episode>` and in every message); a setpoint of another episode, of an agent's second
+incarnation, of a refused member, or for a tick not yet published is dropped and counted. A second world
+refuses itself.
 Clocks: lockstep (the next tick only when every hunting agent answered this one; the result equals the
-in-process loop) or realtime (ticks on the wall clock; a missing setpoint is a deadline miss and the agent's
-last one is held, for at most `hold_silent` s, after which its drone brakes to a hover).
+in-process loop; a state whose answers do not come in `resend_after` is published again, so one lost message
+costs that long, not the episode) or realtime (ticks on the wall clock; a missing setpoint is a deadline miss
+and the agent's last one is held, for at most `hold_silent` s, after which its drone brakes to a hover).
 Membership: an agent whose liveliness token goes stops hunting (its drone hovers, is an obstacle to the others
 and lands after a while); when it comes back it hunts again; an unknown agent id that appears gets a drone at
-`spawn_point`.
+`spawn_point`. A second incarnation of an id, and a member whose fingerprint (version, parameters) is not the
+swarm's, never hunt; the summary's `refused` says who and why.
 
 The source is any `world.source.WorldSource`: the simulator or motion capture.
 """
@@ -21,62 +27,168 @@ import queue
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from agent.messages import Setpoint
-from tools.net import DropCounter, Keys, Shell, Stopper, open_session
+from agent.messages import Hello, Roster, Setpoint, Status
+from coordinator.messages import RoundRecord
+from tools.net import DropCounter, Keys, Shell, Stopper, declare_visible_token, incarnation, open_session
+from world.messages import Poses, summary_message
 from world.referee import Referee
 from world.scenario import Scenario
 from world.sim import Simulator, spawn_point
 from world.source import WorldSource
-from world.wire import MessageError, pack
+from world.wire import WAIT, MessageError, Waiting
 
 log = logging.getLogger("hunt")
-SUMMARY_SCHEMA = "hunt.summary/1"
 GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
-POSES_SCHEMA = "hunt.poses/1"  # {tick, bodies: {name: [x, y, z, qx, qy, qz, qw]}}: mocap poses for the radio's extpos
+RESEND_AFTER = 0.5  # s: lockstep, a state still unanswered is published again (an answer or an op was lost)
+
+
+class Duplicate(RuntimeError):
+    """Another world is running under this prefix; one line for the user."""
 
 
 class WorldProcess(Shell):
     def __init__(self, session, keys: Keys, source: WorldSource, lockstep: bool, hold: float,
-                 time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0) -> None:
+                 time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0,
+                 episode: int | None = None, resend_after: float = RESEND_AFTER) -> None:
         self.session, self.keys, self.source = session, keys, source
         self.scenario = scenario = source.scenario
-        self.lockstep, self.hold_silent, self.answer_timeout = lockstep, hold_silent, answer_timeout
+        self.lockstep, self.hold_silent, self.answer_timeout, self.resend_after = lockstep, hold_silent, answer_timeout, resend_after
+        self.episode = incarnation() if episode is None else episode
         self.dt = source.dt
         self.referee = Referee(scenario, "mpc", hold, time_limit)
-        self.drops = DropCounter()
+        self.drops = DropCounter(keys)
         self.events: queue.Queue = queue.Queue()
-        self.alive: set[int] = set()
+        self.agents, self.coordinators, self.worlds = Roster(), Roster(), Roster()
+        self.alive: set[int] = set()  # accepted agents: bound incarnation, the swarm's fingerprint
         self._lock = threading.Condition()
         self._tick = -1
+        self._time = 0.0
         self._published_at = 0.0
         self._answers: dict[int, Setpoint] = {}
         self._latency: list[float] = []
         self.last_answer: dict[int, float] = {}
         self.deadline_misses = 0
         self.late = 0
+        self.resent = 0
         self.membership: list[dict] = []
+        self.refused: list[dict] = []
+        self._refused_noted: set = set()
+        self.counts: dict[str, dict] = {}  # "agent <id>" / "coordinator" -> its drop counts (from its messages)
+        self.waiting = Waiting()  # hellos, statuses, round records that came before their sender's token
         self.aborted: str | None = None
+        liveliness = session.liveliness()
+        self._entities = [declare_visible_token(session, keys.alive_world(self.episode))]
+        try:
+            self._entities.append(liveliness.declare_subscriber(keys.alive_worlds, self._on_alive, history=True))
+            others = [t[2] for t in self._tokens(keys.alive_worlds) if t[2] != self.episode]
+            if others:
+                raise Duplicate(f"a world is already running (episode {min(others)}); this one does not start")
+        except BaseException:
+            self.close()
+            raise
         self._pub = session.declare_publisher(keys.world_state)
-        self._entities = [
+        self._entities += [
             self._pub,
             session.declare_subscriber(keys.setpoints, self._on_setpoint),
-            session.liveliness().declare_subscriber(keys.alive_agents, self._on_alive, history=True),
-            session.liveliness().declare_token(keys.alive_world),
+            session.declare_subscriber(keys.statuses, self._on_status),
+            session.declare_subscriber(keys.hellos, self._on_hello),
+            session.declare_subscriber(keys.coordinator_round, self._on_round),
+            liveliness.declare_subscriber(keys.alive_agents, self._on_alive, history=True),
+            liveliness.declare_subscriber(keys.alive_coordinators, self._on_alive, history=True),
         ]
 
-    def _on_alive(self, sample) -> None:
-        agent = Keys.last_int(sample.key_expr)
-        if agent is None:
-            self.drops.drop(str(sample.key_expr), "not an agent id")
+    def _tokens(self, key: str) -> list[tuple]:
+        found = []
+        for reply in self.session.liveliness().get(key, timeout=1.0):
+            t = self.keys.token(str(reply.ok.key_expr)) if reply.ok is not None else None
+            if t is not None:
+                found.append(t)
+        return found
+
+    def _note(self, who: str, inc: int, reason: str, kind: str) -> None:
+        """One line and one `refused` entry per (who, incarnation, kind of refusal)."""
+        if (who, inc, kind) in self._refused_noted:
             return
-        gone = str(sample.kind).endswith("DELETE")
+        self._refused_noted.add((who, inc, kind))
+        self.refused.append({"time": round(self._time, 3), "who": who, "incarnation": inc, "reason": reason})
+        log.warning("%s (incarnation %d) refused: %s", who, inc, reason)
+
+    def _on_alive(self, sample) -> None:
+        key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
+        t = self.keys.token(key)
+        if t is None:
+            if not gone:
+                self.drops.drop(key, "not a token of this protocol")
+            return
+        role, name, inc, fp = t
         with self._lock:
-            (self.alive.discard if gone else self.alive.add)(agent)
+            if role == "world":
+                if not gone and inc != self.episode:
+                    self._note("world", inc, f"a second world (this episode is {self.episode})", "duplicate")
+                return
+            roster = self.agents if role == "agent" else self.coordinators
+            if gone:
+                roster.gone(name, inc)
+            elif roster.appeared(name, inc, fp):
+                who = f"agent {name}" if role == "agent" else "coordinator"
+                self._note(who, inc, f"a second incarnation; {roster.bound(name)} keeps its place", "duplicate")
+            for entry in self.waiting.retry(self._take, time.monotonic()):
+                self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for")
+            if role == "coordinator":
+                return
+            accepted = self.agents.accepted_names()
+            changed = accepted ^ self.alive
+            self.alive = accepted
             self._lock.notify_all()
-        self.events.put((agent, not gone))
+        for agent in sorted(changed):
+            self.events.put((agent, agent in accepted))
+
+    def _on_hello(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            h = Hello.unpack(sample.payload.to_bytes())
+            if Keys.last_int(key) != h.agent_id:
+                raise MessageError(f"the hello of agent {h.agent_id} on another agent's key")
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
+            return
+        self._offer(("hello", key, h))
+
+    def _offer(self, entry) -> None:
+        """Take a decoded hello, status or round record, or let it wait for its sender's token."""
+        with self._lock:
+            if self._take(entry) == WAIT:
+                for old in self.waiting.hold(entry, time.monotonic()):
+                    self.drops.drop(old[1], f"a {old[0]} with no room to wait")
+
+    def _take(self, entry):
+        """(Under the lock.) A hello for the refusal lines; an agent's status or the coordinator's round record
+        for the drop counts they carry (nothing else is read from them); WAIT while the sender's token may still
+        be on its way."""
+        kind, key, msg = entry
+        if kind == "hello":
+            why = self.agents.hello(msg)
+            if why not in (None, WAIT):
+                self.drops.drop(key, why)
+            return why
+        if kind == "status":
+            live = self.agents.incarnations(msg.agent_id)
+            if self.agents.bound(msg.agent_id) == msg.incarnation:
+                self.counts[f"agent {msg.agent_id}"] = msg.dropped
+                return None
+        else:
+            live = self.coordinators.incarnations("coordinator")
+            if msg.coordinator in live:
+                self.counts["coordinator"] = msg.dropped
+                return None
+        if live:
+            self.drops.drop(key, f"a {kind} of another incarnation")
+            return None
+        return WAIT
 
     def _on_setpoint(self, sample) -> None:
         now = time.monotonic()
@@ -85,19 +197,51 @@ class WorldProcess(Shell):
             sp = Setpoint.unpack(sample.payload.to_bytes())
             if Keys.last_int(key) != sp.agent_id:
                 raise MessageError(f"setpoint of agent {sp.agent_id} on another agent's key")
+            if sp.episode != self.episode:
+                raise MessageError(f"a setpoint of episode {sp.episode}")
         except MessageError as exc:
             self.drops.drop(key, str(exc))
             return
         with self._lock:
-            if sp.tick == self._tick and sp.agent_id not in self._answers:
+            why = None
+            if not self.agents.accepted(sp.agent_id, sp.incarnation):
+                why = f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
+            elif sp.tick > self._tick:
+                why = f"a setpoint for tick {sp.tick}, not yet published"
+            elif sp.tick == self._tick and sp.agent_id not in self._answers:
                 self._answers[sp.agent_id] = sp
                 self._latency.append(now - self._published_at)
                 self.last_answer[sp.agent_id] = now
                 self._lock.notify_all()
             elif sp.tick < self._tick:
                 self.late += 1
+        if why is not None:
+            self.drops.drop(key, why)
+
+    def _on_status(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            st = Status.unpack(sample.payload.to_bytes())
+            if Keys.last_int(key) != st.agent_id or st.episode != self.episode:
+                raise MessageError(f"a status of agent {st.agent_id} episode {st.episode} on {key}")
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
+            return
+        self._offer(("status", key, st))
+
+    def _on_round(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            rec = RoundRecord.unpack(sample.payload.to_bytes())
+            if rec.episode != self.episode:
+                raise MessageError(f"a round record of episode {rec.episode}")
+        except MessageError as exc:
+            self.drops.drop(key, str(exc))
+            return
+        self._offer(("round record", key, rec))
 
     def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
+        """Until every agent in `ids` has a token (refused or not: it is there) and each of `extra_tokens`."""
         deadline = time.monotonic() + timeout
         for key in extra_tokens:
             while not stopper.stopped and time.monotonic() < deadline:
@@ -106,12 +250,20 @@ class WorldProcess(Shell):
             else:
                 return False
         with self._lock:
-            return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= self.alive, timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
+            return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= set(self.agents.names()),
+                                       timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
 
     def _membership(self, world_time: float) -> bool:
         """Apply the liveliness changes that came; True if the set of drones or hunters changed."""
         src = self.source
         changed = False
+        with self._lock:
+            self._time = world_time
+            for entry in self.waiting.expired(time.monotonic()):
+                self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for in {self.waiting.patience:.0f} s")
+            for agent in self.agents.names():
+                if not self.agents.accepted(agent):
+                    self._note(f"agent {agent}", self.agents.bound(agent), self.agents.why_refused(agent), "fingerprint")
         while True:
             try:
                 agent, up = self.events.get_nowait()
@@ -129,30 +281,53 @@ class WorldProcess(Shell):
                 log.info("agent %d %s", agent, "is back" if up else "left: its drone hovers")
                 changed = True
 
+    def _state(self):
+        return replace(self.source.state(), episode=self.episode)
+
+    def _publish(self, world) -> None:
+        with self._lock:
+            self._tick, self._answers = world.tick, {}
+            self._published_at = time.monotonic()
+        self._pub.put(world.pack())
+        poses = self.source.poses()
+        if poses is not None:
+            self.session.put(self.keys.world_poses, Poses(world.tick, poses, self.episode).pack())
+
+    def _wait_answers(self, world, hunting: set, stopper: Stopper) -> tuple[bool, dict]:
+        """Lockstep: every live hunter's setpoint for this tick; the state is published again every
+        `resend_after` s until then (each agent answers a repeat with what it sent), for `answer_timeout` s."""
+        deadline = time.monotonic() + self.answer_timeout
+        packed = None
+        while True:
+            with self._lock:
+                ok = self._lock.wait_for(lambda: stopper.stopped or hunting & self.alive <= set(self._answers),
+                                         timeout=max(0.0, min(self.resend_after, deadline - time.monotonic())))
+                answers = dict(self._answers)
+            if ok or time.monotonic() >= deadline:
+                return ok, answers
+            packed = packed or world.pack()
+            self.resent += 1
+            self._pub.put(packed)
+
     def run(self, stopper: Stopper) -> dict:
         src = self.source
-        world = src.state()
+        with self._lock:
+            absent = [int(a) for a in src.state().agent_ids if int(a) not in self.alive]
+        for agent in absent:  # here but refused (or gone already): its drone never hunts
+            self.events.put((agent, False))
+        self._membership(0.0)
+        world = self._state()
         self.referee.start(world)
         started = time.monotonic()
         t0 = started
         timeouts = 0
         while not self.referee.over and not stopper.stopped:
             if self._membership(world.time):
-                world = src.state()
+                world = self._state()
             hunting = set(int(a) for a in world.agent_ids)
-            with self._lock:
-                self._tick, self._answers = world.tick, {}
-                self._published_at = time.monotonic()
-            self._pub.put(world.pack())
-            poses = src.poses()
-            if poses is not None:
-                self.session.put(self.keys.world_poses, pack({"schema": POSES_SCHEMA, "tick": world.tick, "bodies": poses}))
+            self._publish(world)
             if self.lockstep:
-                with self._lock:
-                    ok = self._lock.wait_for(
-                        lambda: stopper.stopped or hunting & self.alive <= set(self._answers), timeout=self.answer_timeout
-                    )
-                    answers = dict(self._answers)
+                ok, answers = self._wait_answers(world, hunting, stopper)
                 if not ok:
                     log.warning("tick %d: no setpoint from agents %s in %.0f s", world.tick, sorted(hunting - set(answers)), self.answer_timeout)
                     timeouts += 1
@@ -173,21 +348,27 @@ class WorldProcess(Shell):
             now = time.monotonic()
             silent = frozenset(a for a in missing if now - self.last_answer.get(a, started) > self.hold_silent)
             self.referee.answered(answers)
-            world = src.step(answers, silent)
+            world = replace(src.step(answers, silent), episode=self.episode)
             self.referee.update(world)
         summary = self.referee.summary(time.monotonic() - started)
         lat = np.asarray(self._latency) * 1e3
+        with self._lock:
+            counts = {"world": self.drops.snapshot(), **{k: dict(v) for k, v in sorted(self.counts.items())}}
         summary.update(
             clock="lockstep" if self.lockstep else "realtime",
             latency_ms={"p50": _pct(lat, 50), "p99": _pct(lat, 99), "max": _pct(lat, 100), "n": int(len(lat))},
             deadline_misses=self.deadline_misses,
             late_setpoints=self.late,
+            resent_states=self.resent,
             dropped_messages=self.drops.count,
+            drops=counts,
             membership=self.membership,
+            refused=self.refused,
             interrupted=bool(stopper.stopped),
             aborted=self.aborted,
+            episode=self.episode,
         )
-        self.session.put(self.keys.world_summary, pack({"schema": SUMMARY_SCHEMA, **summary}))
+        self.session.put(self.keys.world_summary, summary_message(summary, self.episode))
         return summary
 
 def _pct(values: np.ndarray, q: float) -> float | None:
@@ -236,13 +417,17 @@ def run(args, scenario: Scenario | None) -> int:
         if getattr(args, "check", False):
             return check(source)
         time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
-        with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit) as proc:
-            extra = [keys.alive_coordinator] if args.wait_coordinator else []
-            if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
-                if stopper.stopped:
-                    return 130
-                print(f"hunt world: error: agents {sorted(set(ids) - proc.alive)} (or the coordinator) did not show up in {args.start_timeout:.0f} s", file=sys.stderr, flush=True)
-                return 1
-            summary = proc.run(stopper)
-            print(json.dumps(summary, separators=(",", ":")), flush=True)
+        try:
+            with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit) as proc:
+                extra = [keys.alive_coordinators] if args.wait_coordinator else []
+                if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
+                    if stopper.stopped:
+                        return 130
+                    print(f"hunt world: error: agents {sorted(set(ids) - set(proc.agents.names()))} (or the coordinator) did not show up in {args.start_timeout:.0f} s", file=sys.stderr, flush=True)
+                    return 1
+                summary = proc.run(stopper)
+                print(json.dumps(summary, separators=(",", ":")), flush=True)
+        except Duplicate as exc:
+            print(f"hunt world: error: {exc}", file=sys.stderr, flush=True)
+            return 1
     return 0

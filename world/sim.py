@@ -3,14 +3,17 @@ obstacles, and publishes the world state. A `world.source.WorldSource`, as the m
 
 Agents are integrated with the same drone model the agents use (agent.dynamics: the physics, shared so there
 is one copy of it), driven through the same setpoint conversion the radio would send. An agent that sent no
-setpoint for a tick holds its last one (at the start: level attitude).
+setpoint for a tick holds its last one (at the start: level attitude). What a drone cannot do is clamped
+(attitude beyond +-MAX_TILT_DEG; any yaw rate: the model holds yaw) and counted in `clamped`.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, setpoint_to_acceleration, step
+from agent.dynamics import ALPHA, DT, MAX_TILT_DEG, setpoint_to_acceleration, step
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
@@ -43,6 +46,7 @@ class Simulator:
         ring = scenario.ring
         self.target_keep_out = ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
         self.tick = 0
+        self.clamped = 0  # setpoints with an attitude or yaw rate the drone cannot fly
         self._basis: tuple | None = None  # (members, tick, agent positions, target position)
 
     @property
@@ -80,7 +84,10 @@ class Simulator:
         for i, agent_id in enumerate(self.agent_ids):
             sp = setpoints.get(int(agent_id))
             if sp is not None and self.hunting[i]:
-                self.inputs[i] = setpoint_to_acceleration(sp.roll, sp.pitch)
+                roll, pitch = _tilt(sp.roll), _tilt(sp.pitch)
+                if (roll, pitch, sp.yaw_rate) != (sp.roll, sp.pitch, 0.0):
+                    self.clamped += 1
+                self.inputs[i] = setpoint_to_acceleration(roll, pitch)
 
     def step(self, setpoints: dict[int, Setpoint], hover: frozenset = frozenset()) -> WorldState:
         """Integrate one tick; agents in `hover` (their setpoints stopped) brake like agentless drones."""
@@ -154,6 +161,11 @@ class Simulator:
         self.agent_ids, self.agents = self.agent_ids[keep], self.agents[keep]
         self.agent_radii, self.inputs = self.agent_radii[keep], self.inputs[keep]
         self.hunting, self.hover_since = self.hunting[keep], self.hover_since[keep]
+
+
+def _tilt(deg: float) -> float:
+    """An attitude the drone can fly: within +-MAX_TILT_DEG, level for a non-number."""
+    return min(max(deg, -MAX_TILT_DEG), MAX_TILT_DEG) if math.isfinite(deg) else 0.0
 
 
 def _hover_input(velocities: np.ndarray) -> np.ndarray:
