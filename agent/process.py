@@ -35,7 +35,7 @@ from agent.messages import ClaimOp, Hello, Roster, Setpoint, Status, flat_fields
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, Turn
 from coordinator.messages import Grant
-from tools.net import DropCounter, Keys, Shell, Stopper, declare_visible_token, incarnation, open_session
+from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
 from world.messages import WorldState, read_summary
 from world.wire import AGENT_IDS, WAIT, MessageError, Waiting
 
@@ -199,7 +199,7 @@ class AgentProcess(Shell):
         ]
         if lockstep:  # plan from the first tick, as in-process: announce only once the coordinator is seen
             self._coordinator_seen.wait(COORDINATOR_WAIT)
-        self._entities.append(declare_visible_token(session, keys.alive_agent(agent_id, self.me, self.hello.fingerprint)))
+        self._entities.append(session.liveliness().declare_token(keys.alive_agent(agent_id, self.me, self.hello.fingerprint)))
 
     def _on_token(self, sample) -> None:
         key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
@@ -397,11 +397,8 @@ class AgentProcess(Shell):
 def refuse_if_taken(session, keys: Keys, hello: Hello) -> None:
     """Before anything else: if another incarnation of this id is alive, show a token for a moment (so the
     world records the duplicate) and raise Duplicate; the first keeps flying."""
-    others = []
-    for reply in session.liveliness().get(keys.alive_agent_any(hello.agent_id), timeout=1.0):
-        t = keys.token(str(reply.ok.key_expr)) if reply.ok is not None else None
-        if t is not None and t[2] != hello.incarnation:
-            others.append(t[2])
+    found = [keys.token(k) for k in live_tokens(session, keys.alive_agent_any(hello.agent_id))]
+    others = [t[2] for t in found if t is not None and t[2] != hello.incarnation]
     if others:
         token = session.liveliness().declare_token(keys.alive_agent(hello.agent_id, hello.incarnation, hello.fingerprint))
         time.sleep(0.2)

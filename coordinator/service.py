@@ -21,7 +21,7 @@ from dataclasses import replace
 from agent.messages import ClaimOp, Hello, Roster
 from coordinator.messages import REASONS
 from coordinator.turns import Rounds
-from tools.net import DropCounter, Keys, Shell, Stopper, declare_visible_token, incarnation, open_session
+from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
 from world.messages import WorldState
 from world.wire import WAIT, MessageError, Waiting
 
@@ -49,7 +49,7 @@ class Coordinator(Shell):
         self._refused_logged: set = set()
         put = lambda kind: lambda item: self.events.put((kind, item))
         liveliness = session.liveliness()
-        self._entities = [declare_visible_token(session, keys.alive_coordinator(self.me))]
+        self._entities = [session.liveliness().declare_token(keys.alive_coordinator(self.me))]
         try:
             self._entities.append(liveliness.declare_subscriber(keys.alive_coordinators, put("alive"), history=True))
             others = [t for t in self._tokens(keys.alive_coordinators) if t != self.me]
@@ -71,12 +71,7 @@ class Coordinator(Shell):
         ]
 
     def _tokens(self, key: str) -> list[int]:
-        found = []
-        for reply in self.session.liveliness().get(key, timeout=1.0):
-            t = self.keys.token(str(reply.ok.key_expr)) if reply.ok is not None else None
-            if t is not None:
-                found.append(t[2])
-        return found
+        return [t[2] for t in map(self.keys.token, live_tokens(self.session, key)) if t is not None]
 
     def serve(self, stopper: Stopper) -> None:
         while not stopper.stopped:

@@ -13,6 +13,7 @@ from cflib.crazyflie.localization import Localization
 from agent.messages import Setpoint
 from tools.radio import LAND_AFTER_S, LAND_S, SILENCE_S, TAKEOFF_S, Bridge, DroneLink
 from world import robots as rb
+from world.wire import pack
 
 CONFIG = rb.load("examples/robots.toml")
 
@@ -84,13 +85,32 @@ def test_takes_off_then_forwards_exactly_the_agents_setpoints():
     assert b.links[0].state == "flying"
 
 
-def test_attitude_beyond_the_limit_is_clamped_and_counted():
+def test_attitude_beyond_the_limit_is_dropped_or_clamped_and_counted():
     b, cfs = bridge()
     run(b, 0.0, TAKEOFF_S + 0.05)
-    b.on_setpoint(sp(1, 1, 40.0, -22.0), "hunt/agent/1/setpoint", now=2.2)
+    b.on_setpoint(sp(1, 1, 4.0, -2.0), "hunt/agent/1/setpoint", now=2.2)
+    b.on_setpoint(pack(dict(Setpoint(1, 2, 0.0, 0.0, 0.0, 1.0).to_dict(), roll=40.0)), "hunt/agent/1/setpoint",
+                  now=2.21)  # beyond the protocol's bounds: never decoded
     b.tick(2.25)
-    assert cfs[1].received[-1][1:3] == (15.0, -15.0)
-    assert b.links[1].clamped == 1
+    assert cfs[1].received[-1][1:3] == (4.0, -2.0) and b.drops.count == 1
+    b.links[1].max_tilt = 3.0  # a link with a tighter limit clamps what reaches it
+    b.on_setpoint(sp(1, 3, 4.0, -2.0), "hunt/agent/1/setpoint", now=2.3)
+    b.tick(2.35)
+    assert cfs[1].received[-1][1:3] == (3.0, -2.0) and b.links[1].clamped == 1
+
+
+def test_a_second_incarnation_of_an_agent_is_not_flown_while_the_first_speaks():
+    b, cfs = bridge()
+    run(b, 0.0, TAKEOFF_S + 0.05)
+    first = lambda tick, roll, now: b.on_setpoint(Setpoint(0, tick, roll, 0.0, 0.0, 1.0, "plan", 1, 100).pack(), "hunt/agent/0/setpoint", now=now)
+    second = lambda tick, roll, now: b.on_setpoint(Setpoint(0, tick, roll, 0.0, 0.0, 1.0, "plan", 1, 200).pack(), "hunt/agent/0/setpoint", now=now)
+    first(1, 2.0, 2.2)
+    second(1, 9.0, 2.21)
+    b.tick(2.25)
+    assert cfs[0].received[-1][1] == 2.0 and b.drops.count == 1
+    second(2, 9.0, 2.2 + SILENCE_S + 0.1)  # the first went silent (it died): the new one flies
+    b.tick(2.2 + SILENCE_S + 0.15)
+    assert cfs[0].received[-1][1] == 9.0
 
 
 def test_silence_means_hover_then_landing_then_motors_stop():

@@ -75,26 +75,29 @@ def test_the_coordinators_decisions_are_in_the_file_every_turn_and_grant_with_ro
     for r in records:
         assert sorted(d.agent_id for d in r.decisions if d.op == "done") == list(r.members) == list(range(5))
         assert sorted(p[1] for p in r.priorities) == list(range(5))
-    planners = {m.message["tick"]: m.message["id"] for m in msgs if m.topic.endswith("/status") and m.message["mode"] == "plan"}
+    planned = {(m.message["tick"], m.message["id"]) for m in msgs if m.topic.endswith("/status") and m.message["mode"] == "plan"}
     turns = {(r.round, d.agent_id) for r in records for d in r.decisions if d.op == "turn" and d.ok}
-    assert planners and {(t, a) for t, a in planners.items()} <= turns  # every plan came with a granted turn
+    assert planned and planned <= turns  # every plan came with a granted turn
 
 
 def test_replay_republishes_equal_messages(recorded, tmp_path):
-    path, tag, _ = recorded
+    path, tag, summary = recorded
     ep = f"unixsock-stream/{tmp_path}/r.sock"
     r = router(ep)
-    got = []
+    got, tokens = [], []
     s = client(ep)
     sub = s.declare_subscriber(f"{tag}/world/state", lambda smp: got.append(smp.payload.to_bytes()))
+    alive = s.liveliness().declare_subscriber(f"{tag}/alive/world/*", lambda smp: tokens.append(str(smp.key_expr)))
     p = subprocess.run(HUNT + ["replay", path, "--speed", "20", "--key", f"{tag}/world/**", "--mode", "client",
                                "--connect", ep, "--no-multicast-scouting", "--prefix", tag],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     time.sleep(0.3)
     sub.undeclare()
+    alive.undeclare()
     s.close()
     r.close()
     assert p.returncode == 0, p.stderr
+    assert f"{tag}/alive/world/{summary['episode']}" in tokens  # agents on the bench follow the replayed episode
     originals = [m.message for m in recording.read_messages(path) if m.topic == f"{tag}/world/state"]
     assert len(got) == len(originals)
     for data, original in zip(got, originals):
@@ -124,9 +127,10 @@ def start_recorder(tmp_path, tag, out):
 
 
 def publish_some(s, tag, n):
+    from agent.messages import Setpoint
+
     for k in range(n):
-        s.put(f"{tag}/agent/0/setpoint", msgpack.packb({"schema": "hunt.setpoint/1", "id": 0, "tick": k, "roll": 1.5,
-                                                        "pitch": -2.0, "yaw_rate": 0.0, "height": 1.0, "mode": "encircle"}))
+        s.put(f"{tag}/agent/0/setpoint", Setpoint(0, k, 1.5, -2.0, 0.0, 1.0, "encircle", 1, 1).pack())
     s.put(f"{tag}/agent/0/setpoint", b"\xc1 garbage")
     time.sleep(1.0)
 

@@ -172,15 +172,16 @@ def incarnation() -> int:
     return time.time_ns() // 1000
 
 
-def declare_visible_token(session, key: str, timeout: float = 1.0):
-    """A liveliness token, returned once the router answers for it: a token's declaration may reach another
-    session after a put sent just after it, so what vouches for messages is declared and seen first."""
-    token = session.liveliness().declare_token(key)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.2)):
-            break
-    return token
+def live_tokens(session, key: str, settle: float = 0.3) -> set[str]:
+    """The keys of the live liveliness tokens under `key`. A session just opened may not know the others'
+    tokens yet (it answers from what it knows), so it asks a few times over `settle` seconds."""
+    found: set[str] = set()
+    deadline = time.monotonic() + settle
+    while True:
+        found |= {str(r.ok.key_expr) for r in session.liveliness().get(key, timeout=0.5) if r.ok is not None}
+        if time.monotonic() >= deadline:
+            return found
+        time.sleep(0.1)
 
 
 class Shell:

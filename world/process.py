@@ -33,7 +33,7 @@ import numpy as np
 
 from agent.messages import Hello, Roster, Setpoint, Status
 from coordinator.messages import RoundRecord
-from tools.net import DropCounter, Keys, Shell, Stopper, declare_visible_token, incarnation, open_session
+from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
 from world.messages import Poses, summary_message
 from world.referee import Referee
 from world.scenario import Scenario
@@ -81,7 +81,7 @@ class WorldProcess(Shell):
         self.waiting = Waiting()  # hellos, statuses, round records that came before their sender's token
         self.aborted: str | None = None
         liveliness = session.liveliness()
-        self._entities = [declare_visible_token(session, keys.alive_world(self.episode))]
+        self._entities = [session.liveliness().declare_token(keys.alive_world(self.episode))]
         try:
             self._entities.append(liveliness.declare_subscriber(keys.alive_worlds, self._on_alive, history=True))
             others = [t[2] for t in self._tokens(keys.alive_worlds) if t[2] != self.episode]
@@ -102,12 +102,7 @@ class WorldProcess(Shell):
         ]
 
     def _tokens(self, key: str) -> list[tuple]:
-        found = []
-        for reply in self.session.liveliness().get(key, timeout=1.0):
-            t = self.keys.token(str(reply.ok.key_expr)) if reply.ok is not None else None
-            if t is not None:
-                found.append(t)
-        return found
+        return [t for t in map(self.keys.token, live_tokens(self.session, key)) if t is not None]
 
     def _note(self, who: str, inc: int, reason: str, kind: str) -> None:
         """One line and one `refused` entry per (who, incarnation, kind of refusal)."""

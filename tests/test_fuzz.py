@@ -1,0 +1,56 @@
+"""A live swarm fed random and hostile messages on every key (tools/fuzz.py) for 60 s at 1 kHz, loopback only:
+no crash, no traceback, no stall, nothing acted on (every message is counted as dropped by every process that
+receives it: the counts in the world's summary add up), and the hunt still captures with 0 collisions."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import pytest
+
+from world import scenario_file
+from world.generator import generate
+
+from tests.test_distributed import client
+from tests.test_protocol import finish, start_swarm, wait_until
+from tools.fuzz import RECEIVERS, Fuzzer, loopback_only
+from tools.net import Keys
+
+SECONDS, RATE = 60.0, 1000.0
+
+
+def expected_drops(sent: dict, agents: int) -> dict:
+    out: dict = {}
+    for pattern, n in sent.items():
+        for r in RECEIVERS[pattern]:
+            for who in ([f"agent {i}" for i in range(agents)] if r == "agents" else [r]):
+                if n:
+                    out.setdefault(who, {})[pattern] = n
+    return out
+
+
+@pytest.mark.slow
+def test_sixty_seconds_of_hostile_traffic_on_every_key(tmp_path):
+    scenario = tmp_path / "long.toml"  # an episode that outlasts the fuzzing, the ring held after the capture
+    scenario_file.save(replace(generate("static", 10, 5, 0), time_limit=SECONDS + 8), str(scenario))
+    tag, endpoint, proc, listener = start_swarm(tmp_path, "--scenario-file", str(scenario), "--hold", "1000")
+    loopback_only(endpoint)
+    s = client(endpoint)
+    fuzzer = Fuzzer(s, Keys(tag), seed=13)
+    try:
+        assert wait_until(lambda: listener.time > 0.5 and fuzzer.episode, 60)
+        started = time.monotonic()
+        sent = fuzzer.run(SECONDS, RATE)
+        took = time.monotonic() - started
+    finally:
+        fuzzer.close()
+        s.close()
+    summary, err = finish(proc, listener)
+    assert "Traceback" not in err
+    assert sum(sent.values()) >= 0.9 * SECONDS * RATE and took < SECONDS + 5 and all(sent.values())
+    assert summary["captured"] and summary["collisions"] == 0 and summary["aborted"] is None
+    assert summary["held_in_ring"] > 0.95
+    assert summary["refused"] == [] and summary["membership"] == []  # no one was taken for another
+    assert summary["drops"] == expected_drops(sent, 5)  # every message dropped by every receiver, once
+    assert summary["deadline_misses"] <= 0.05 * summary["latency_ms"]["n"]  # no stall

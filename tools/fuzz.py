@@ -1,0 +1,197 @@
+"""Random and hostile messages on every key of a swarm, for the protocol's fuzz test and benchmark (not a
+`hunt` command: it is pointed at a swarm on this machine only, a unix socket or 127.0.0.1).
+
+`Fuzzer.run(seconds, rate)` sends, from a seeded generator, at `rate` messages a second spread over every key
+of docs/protocol.md: garbage, maps of the right schema with random fields, real-looking messages with one field
+out of its bounds, of another episode, from an incarnation that is not the live one, on another agent's key,
+for a far-future round. It never forges a live process's incarnation: a message with all of that right is the
+real sender's to make, and access control (`hunt acl`) is what stops a stranger from making it. Every message is
+one that every receiver must drop; `sent` counts them by key expression, `RECEIVERS` says who receives each
+(with N agents), so the swarm's drop counts can be checked to add up.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from dataclasses import replace
+
+import msgpack
+
+from agent.messages import ClaimOp, Hello, Setpoint, Status
+from coordinator.messages import RoundRecord
+from tools.net import Keys
+from world.generator import generate
+from world.messages import Poses, summary_message
+from world.sim import Simulator
+from world.wire import pack
+
+# key expression -> who drops it: "world", "coordinator", "agents" (every agent)
+RECEIVERS = {
+    "world/state": ("coordinator", "agents"),
+    "world/summary": ("agents",),
+    "world/poses": (),  # the radio's (none in a simulated swarm)
+    "agent/*/setpoint": ("world",),
+    "agent/*/claim": ("coordinator",),
+    "agent/*/status": ("world",),
+    "agent/*/hello": ("world", "coordinator", "agents"),
+    "coordinator/turn/*": ("coordinator",),
+    "coordinator/claim/*": ("coordinator",),
+    "coordinator/round": ("world",),
+}
+
+
+def loopback_only(endpoint: str) -> None:
+    if not (endpoint.startswith("unixsock-stream/") or "/127.0.0.1:" in endpoint or "/localhost:" in endpoint):
+        raise ValueError(f"the fuzzer talks to this machine only, not {endpoint}")
+
+
+class Fuzzer:
+    def __init__(self, session, keys: Keys, seed: int = 0, agents: int = 5) -> None:
+        self.session, self.keys, self.agents = session, keys, agents
+        self.rng = random.Random(seed)
+        self.sent = {pattern: 0 for pattern in RECEIVERS}
+        self.episode = 0  # the live world's, learnt from its token, so messages of this episode are tried too
+        self._lock = threading.Lock()
+        self._sub = session.liveliness().declare_subscriber(keys.alive_worlds, self._on_world, history=True)
+        base = Simulator(generate("static", 3, agents, 0)).state()
+        self.world = replace(base, episode=1)
+        self.kinds = [
+            ("world/state", self._world_state), ("world/summary", self._summary), ("world/poses", self._poses),
+            ("agent/*/setpoint", self._setpoint), ("agent/*/claim", self._claim_put), ("agent/*/status", self._status),
+            ("agent/*/hello", self._hello), ("coordinator/turn/*", self._turn), ("coordinator/claim/*", self._claim_query),
+            ("coordinator/round", self._round),
+        ]
+
+    def _on_world(self, sample) -> None:
+        t = self.keys.token(str(sample.key_expr))
+        if t is not None and not str(sample.kind).endswith("DELETE"):
+            self.episode = t[2]
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def run(self, seconds: float, rate: float, stop: threading.Event | None = None) -> dict[str, int]:
+        period = 1.0 / rate
+        start = time.monotonic()
+        n = 0
+        while time.monotonic() - start < seconds and not (stop and stop.is_set()):
+            pattern, make = self.kinds[self.rng.randrange(len(self.kinds))]
+            key, payload, query = make()
+            if query:
+                self.session.get(key, lambda reply: None, payload=payload, timeout=0.5)
+            else:
+                self.session.put(key, payload)
+            self.sent[pattern] += 1
+            n += 1
+            time.sleep(max(0.0, start + n * period - time.monotonic()))
+        return dict(self.sent)
+
+    # --- what is sent ------------------------------------------------------------------------------------
+
+    def _stranger(self) -> int:
+        """An incarnation no live process has (microseconds since the epoch are far larger)."""
+        return self.rng.randrange(1, 10**9)
+
+    def _agent(self) -> int:
+        return self.rng.choice([self.rng.randrange(self.agents), self.rng.randrange(self.agents), 500])
+
+    def _episode(self) -> int:
+        return self.rng.choice([self.episode, self.episode, self.rng.randrange(1, 2**53)])
+
+    def _garbage(self) -> bytes:
+        r = self.rng.random()
+        if r < 0.3:
+            return bytes(self.rng.randrange(256) for _ in range(self.rng.randrange(1, 64)))
+        if r < 0.6:
+            return pack({self.rng.choice(["schema", "id", "tick", "x"]): self.rng.choice([None, -1, 1e300, "hunt.setpoint/2", [1, 2], {}])
+                         for _ in range(self.rng.randrange(1, 6))})
+        return pack(self.rng.choice([[], 3, "hunt", {"schema": "someone.else/1"}, {"schema": None}]))
+
+    def _spoil(self, d: dict, fields: dict) -> bytes:
+        """A real-looking message with one field made impossible."""
+        name = self.rng.choice(sorted(fields))
+        return pack(dict(d, **{name: self.rng.choice(fields[name])}))
+
+    def _world_state(self):
+        key = self.keys.world_state
+        r = self.rng.random()
+        if r < 0.3:
+            return key, self._garbage(), False
+        w = replace(self.world, tick=self.rng.randrange(0, 10**6), episode=self._episode())
+        if r < 0.6 and w.episode != self.episode:
+            return key, w.pack(), False  # a real-looking state of an episode that is not the world's
+        d = w.to_dict()
+        bad = {"arena": [[0.0, 5.0], [1e6, 1.0], [float("nan"), 3.0]], "tick": [-1, 2**40, 1.5],
+               "agents": [dict(d["agents"], id=list(reversed(d["agents"]["id"]))), dict(d["agents"], radius=[-1.0] * self.agents)],
+               "target": [dict(d["target"], position=[float("inf"), 0.0]), dict(d["target"], velocity=[1e4, 0.0])],
+               "ring": [dict(d["ring"], eps_r=100.0), dict(d["ring"], radius=0.0)], "stale": [1, "no"],
+               "basis": [dict(d["basis"], tick=2**31 - 1)]}
+        return key, self._spoil(dict(d, episode=self.episode), bad), False
+
+    def _summary(self):
+        key = self.keys.world_summary
+        if self.rng.random() < 0.4:
+            return key, self._garbage(), False
+        other = self.rng.randrange(1, 2**53)
+        return key, summary_message({"captured": True, "sim_time": 1.0}, other if other != self.episode else other + 1), False
+
+    def _poses(self):
+        bodies = {"cf1": [1.0, 2.0, 1.0, 0.0, 0.0, 0.0, self.rng.choice([1.0, 0.0, 5.0])]}
+        return self.keys.world_poses, Poses(self.rng.randrange(1000), bodies, self._episode()).pack(), False
+
+    def _setpoint(self):
+        agent = self._agent()
+        key = self.keys.setpoint(self.rng.choice([agent, agent, "x"]))
+        if self.rng.random() < 0.3:
+            return key, self._garbage(), False
+        sp = Setpoint(agent, self.rng.randrange(10**6), 1.0, -1.0, 0.0, 1.0, "plan", self._episode(), self._stranger())
+        bad = {"roll": [15.5, -90.0, float("nan")], "yaw_rate": [1.0, -30.0], "height": [-1.0, 50.0], "id": [agent + 1, -3],
+               "incarnation": [self._stranger()], "mode": ["fly"]}
+        return key, self._spoil(sp.to_dict(), bad), False
+
+    def _op(self, kind: str) -> bytes:
+        agent = self._agent()
+        o = ClaimOp(kind, self.rng.choice([0, 5, 10**6, 2**31 - 1]), agent, (int(kind != "done"), agent),
+                    ((1, 1), (2, 2)) if kind == "claim" else (), self._episode(), self._stranger())
+        r = self.rng.random()
+        if r < 0.25:
+            return self._garbage()
+        bad = {"round": [2**62, -1], "priority": [[-1, agent], [1, agent + 1], [5, agent]], "cells": [[[10**5, 1]], [[1]]],
+               "cell": [0.0, -1.0], "incarnation": [self._stranger()], "id": [agent + 1]}
+        return self._spoil(o.to_dict(), bad)
+
+    def _claim_put(self):
+        return self.keys.claim_op(self._agent()), self._op(self.rng.choice(["claim", "done"])), False
+
+    def _turn(self):
+        return self.keys.turn(self._agent()), self._op("turn"), True
+
+    def _claim_query(self):
+        return self.keys.claim(self._agent()), self._op("claim"), True
+
+    def _status(self):
+        agent = self._agent()
+        if self.rng.random() < 0.3:
+            return self.keys.status(agent), self._garbage(), False
+        st = Status(agent, self.rng.randrange(10**6), "plan", 1.0, ((1.0, 1.0),), 2.0, self._episode(), self._stranger(), {"x": 1})
+        bad = {"incarnation": [self._stranger()], "phi_d": [100.0], "path": [[[1e9, 0.0]]], "dropped": [{"x": -1}], "id": [agent + 1]}
+        return self.keys.status(agent), self._spoil(st.to_dict(), bad), False
+
+    def _hello(self):
+        agent = self._agent()
+        if self.rng.random() < 0.3:
+            return self.keys.hello(agent), self._garbage(), False
+        h = Hello(agent, self._stranger(), "0.0.0", {"v_max": self.rng.random()}, self._episode())
+        d = msgpack.unpackb(h.pack())
+        bad = {"fingerprint": ["0" * 16], "id": [agent + 1], "incarnation": [self._stranger()], "params": [{"v": [1]}]}
+        return self.keys.hello(agent), self._spoil(d, bad), False
+
+    def _round(self):
+        key = self.keys.coordinator_round
+        if self.rng.random() < 0.3:
+            return key, self._garbage(), False
+        rec = RoundRecord(self._episode(), self.rng.randrange(10**6), self._stranger(), (0, 1), ((0, 0), (1, 1)), ())
+        bad = {"coordinator": [self._stranger()], "members": [[-1]], "decisions": [[{"id": 0}]], "dropped": [{"x": "many"}]}
+        return key, self._spoil(rec.to_dict(), bad), False
