@@ -236,12 +236,9 @@ class AgentProcess(Shell):
         return self.table.coordinator is not None
 
     def _on_world(self, sample) -> None:
-        try:
-            w = WorldState.unpack(sample.payload.to_bytes())
-        except MessageError as exc:
-            self.drops.drop(str(sample.key_expr), str(exc))
-            return
-        self._offer(("world state", str(sample.key_expr), w))
+        w = self.drops.read(sample, WorldState.unpack)
+        if w is not None:
+            self._offer(("world state", str(sample.key_expr), w))
 
     def _offer(self, entry) -> None:
         """Take a decoded message, or let it wait for the token that may vouch for it."""
@@ -277,28 +274,15 @@ class AgentProcess(Shell):
         return None
 
     def _on_summary(self, sample) -> None:
-        try:
-            episode = read_summary(sample.payload.to_bytes())["episode"]
-        except MessageError as exc:
-            self.drops.drop(str(sample.key_expr), str(exc))
-            return
         with self._new:
-            current = self.worlds.bound("world")
-        if episode == self.episode or episode == current:
+            ours = (self.episode, self.worlds.bound("world"))
+        if self.drops.read(sample, read_summary, lambda d, key: None if d["episode"] in ours else f"the summary of episode {d['episode']}"):
             self.episode_over = True
-        else:
-            self.drops.drop(str(sample.key_expr), f"the summary of episode {episode}")
 
     def _on_hello(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            h = Hello.unpack(sample.payload.to_bytes())
-            if Keys.last_int(key) != h.agent_id:
-                raise MessageError(f"the hello of agent {h.agent_id} on another agent's key")
-        except MessageError as exc:
-            self.drops.drop(key, str(exc))
-            return
-        self._offer(("hello", key, h))
+        h = self.drops.read(sample, Hello.unpack, Keys.not_own)
+        if h is not None:
+            self._offer(("hello", str(sample.key_expr), h))
 
     def run(self, stopper: Stopper) -> None:
         done = None  # (episode, tick) answered last

@@ -8,7 +8,8 @@ round), of another episode, or from an agent that is not a member is refused wit
 turn: the best-ranked member that is not done yet, known once every member has said something this round (its
 priority comes with its first op). A dead or silent member is dropped from the round by the shell
 (liveliness, or the realtime deadline); in realtime a member skipped for silence is skipped at once in the
-rounds after (`quiet`) until it speaks again, so one silent agent does not cost every round the deadline.
+rounds after (`quiet`) until it speaks again, so one silent agent does not cost every round the deadline; a
+skipped member is listed to the planners as encircling (0, id), so its predicted path is still kept clear.
 
 Every closed round leaves a `RoundRecord` in `records` (the shell publishes it): members, priorities, every
 op taken and its answer, the skips, the claims booked.
@@ -21,7 +22,7 @@ from collections import defaultdict
 import numpy as np
 
 from agent.messages import ClaimOp
-from agent.planner import off_grid
+from agent.planner import ENCIRCLE_CLASS, off_grid
 from coordinator.messages import MAX_DECISIONS, Decision, Grant, RoundRecord
 from coordinator.table import ReservationTable
 
@@ -158,7 +159,9 @@ class Rounds:
                 return out
             op, token, arrived = pending.pop(0)
             if op.op == "turn":
-                prios = tuple(sorted(self.priority[a] for a in self.members if a in self.priority))
+                # a skipped member is taken to encircle: its predicted path is still kept clear
+                prios = tuple(sorted([self.priority[a] for a in self.members if a in self.priority]
+                                     + [(ENCIRCLE_CLASS, a) for a, _ in self._skipped]))
                 grant = Grant(self.round, True, tuple(self.table.claims(self.round)), prios, self.episode, self.coordinator)
             elif op.op == "claim":
                 booked = self.table.claim(self.round, agent, op.priority, np.asarray(op.cells, dtype=np.int64).reshape(-1, 2))

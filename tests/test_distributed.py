@@ -144,14 +144,19 @@ class Listener:
         self.session.close()
 
 
-def swarm_with_listener(tmp_path, *args: str) -> tuple[int, dict | None, Listener]:
+def start_swarm(tmp_path, *args: str):
+    """`hunt sim` on a router of its own at a known socket, and a Listener on it: (tag, endpoint, process, listener)."""
     tag = prefix()
     endpoint = f"unixsock-stream/{tmp_path}/router.sock"
     proc = subprocess.Popen(HUNT + ["sim", "--json", "--prefix", tag, "--listen", endpoint, *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     while not os.path.exists(f"{tmp_path}/router.sock") and proc.poll() is None:
         time.sleep(0.05)
-    listener = Listener(endpoint, tag)
+    return tag, endpoint, proc, Listener(endpoint, tag)
+
+
+def swarm_with_listener(tmp_path, *args: str) -> tuple[int, dict | None, Listener]:
+    tag, endpoint, proc, listener = start_swarm(tmp_path, *args)
     try:
         out, err = proc.communicate(timeout=240)
     finally:

@@ -12,8 +12,8 @@ import pytest
 from world import scenario_file
 from world.generator import generate
 
-from tests.test_distributed import client
-from tests.test_protocol import finish, start_swarm, wait_until
+from tests.test_distributed import client, start_swarm
+from tests.test_protocol import finish, wait_until
 from tools.fuzz import RECEIVERS, Fuzzer, loopback_only
 from tools.net import Keys
 

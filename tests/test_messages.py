@@ -68,6 +68,15 @@ def decode(name: str, data: bytes):
     return out
 
 
+def decode_map(name: str, d: dict):
+    """`decode` of a map hypothesis drew (one msgpack cannot pack, e.g. an int beyond 64 bits, is skipped)."""
+    try:
+        payload = pack(d)
+    except (OverflowError, ValueError):
+        return None
+    return decode(name, payload)
+
+
 def assert_within_bounds(name: str, m) -> None:
     if name == "setpoint":
         assert abs(m.roll) <= MAX_TILT_DEG and abs(m.pitch) <= MAX_TILT_DEG and m.yaw_rate == 0 and 0 <= m.height <= 3
@@ -105,11 +114,7 @@ def test_random_maps_of_the_right_schema_are_refused_or_within_bounds(name, data
     fields = sorted(k for k in SAMPLES[name][1] if k != "schema") + ["stranger"]
     d = data.draw(st.dictionaries(st.sampled_from(fields), trees, max_size=len(fields)))
     d["schema"] = SAMPLES[name][1]["schema"]
-    try:
-        payload = pack(d)
-    except (OverflowError, ValueError):
-        return
-    decode(name, payload)
+    decode_map(name, d)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -119,11 +124,7 @@ def test_a_mutated_field_is_refused_or_within_bounds(name, data):
     d = dict(SAMPLES[name][1])
     field = data.draw(st.sampled_from(sorted(k for k in d if k != "schema")))
     d[field] = data.draw(trees)
-    try:
-        payload = pack(d)
-    except (OverflowError, ValueError):
-        return
-    decode(name, payload)
+    decode_map(name, d)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -149,7 +150,7 @@ def test_a_nested_number_out_of_place_is_refused_or_within_bounds(name, data):
     for k in path[:-1]:
         target = target[k]
     target[path[-1]] = value
-    decode(name, pack(d))
+    decode_map(name, d)
 
 
 def _numbers(node, path=()):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import threading
 import time
@@ -18,7 +17,7 @@ import pytest
 from agent.messages import ClaimOp, Hello, Setpoint, flat_fields
 from agent.params import Params
 from coordinator.messages import Grant, RoundRecord
-from tests.test_distributed import HUNT, ROOT, SAME, Listener, client, hunt, leftovers, prefix, router
+from tests.test_distributed import HUNT, ROOT, SAME, client, hunt, leftovers, prefix, router, start_swarm
 from tools.net import Keys
 from world.generator import generate
 from world.messages import WorldState
@@ -318,18 +317,8 @@ def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fres
     for got in episodes:
         assert {k: got[k] for k in SAME} == {k: ref[k] for k in SAME}
         assert got["mode_share"].get("plan", 0) > 0 and got["resent_states"] == 0 and got["refused"] == []
-        assert all(not c for c in got["drops"].values())
+        assert all(not c for c in got["drops"].values()), got["drops"]
     assert leftovers(tag) == []
-
-
-def start_swarm(tmp_path, *args: str):
-    tag = prefix()
-    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
-    proc = subprocess.Popen(HUNT + ["sim", "--json", "--prefix", tag, "--listen", endpoint, *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    while not os.path.exists(f"{tmp_path}/router.sock") and proc.poll() is None:
-        time.sleep(0.05)
-    return tag, endpoint, proc, Listener(endpoint, tag)
 
 
 def finish(proc, listener) -> tuple[dict, str]:

@@ -7,7 +7,6 @@ import subprocess
 import time
 
 import jsonschema
-import msgpack
 import pytest
 
 from tests.test_distributed import HUNT, ROOT, client, leftovers, prefix, router

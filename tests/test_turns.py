@@ -206,6 +206,7 @@ def test_a_silent_member_is_skipped_at_once_in_the_rounds_after_until_it_speaks(
     r.handle(op("done", 0, 0, rnd=2))
     (token, grant), = r.handle(op("turn", 2, 1, rnd=2), token="q2")  # agent 1 is not waited for
     assert token == "q2" and grant.ok and r.records[-1].round == 1
+    assert (0, 1) in grant.priorities  # taken to encircle: the planner keeps its predicted path clear
     r.handle(op("done", 2, 1, rnd=2))
     assert dict(r.records[-1].skipped) == {1: "quiet"}
     r.handle(op("done", 1, 0, rnd=3))  # it speaks again: a member like any other

@@ -10,6 +10,8 @@ import signal
 import threading
 import time
 
+from world.wire import MessageError
+
 LEASE_MS = 1000  # transport lease: a frozen process is noticed in about 0.8 s (../shared/notes/zenoh.md)
 log = logging.getLogger("hunt")
 
@@ -128,6 +130,11 @@ class Keys:
             if part == "agent":
                 return _decimal(parts[i + 1])
         return None
+
+    @staticmethod
+    def not_own(msg, key: str) -> str | None:
+        """Why a message is not its key's agent's (its `agent_id` is another's), or None."""
+        return None if Keys.last_int(key) == msg.agent_id else f"agent {msg.agent_id}'s message on another agent's key"
 
     def query_id(self, key: str) -> int | None:
         """The agent id at the end of `<p>/coordinator/turn/<id>` or `.../claim/<id>`."""
@@ -250,6 +257,20 @@ class DropCounter:
             self.by_key[pattern] = self.by_key.get(pattern, 0) + 1
         if n <= 5 or n % 100 == 0:
             log.warning("dropped a message on %s (%s); %d dropped so far", key, reason, n)
+
+    def read(self, sample, decode, check=None):
+        """The message in a Zenoh sample, or None if it is dropped (and counted): `decode(payload)` must succeed
+        and `check(message, key)`, if given, find nothing against it (it returns a reason or None)."""
+        key = str(sample.key_expr)
+        try:
+            msg = decode(sample.payload.to_bytes())
+            why = None if check is None else check(msg, key)
+        except MessageError as exc:
+            msg, why = None, str(exc)
+        if why is not None:
+            self.drop(key, why)
+            return None
+        return msg
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:

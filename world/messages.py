@@ -133,15 +133,16 @@ class WorldState:
         tgt, obs, ags, ring, basis = (items(d, k, 8, dict) for k in ("target", "obstacles", "agents", "ring", "basis"))
         arena = floats(items(d, "arena", 2), (2,), *ARENA, "arena")
         lo, hi = -arena, 2 * arena  # positions: within one arena size of the arena
+        state_lo = np.array([lo[0], lo[1], -SPEED, -SPEED, -ACCELERATION, -ACCELERATION])
+        state_hi = np.array([hi[0], hi[1], SPEED, SPEED, ACCELERATION, ACCELERATION])
         m = len(items(obs, "radius", MAX_OBSTACLES))
         n = len(items(ags, "id", MAX_AGENTS))
         radius = number(ring, "radius", RING_RADII)
         tick = integer(d, "tick", TICKS)
         ids = ints(ags["id"], (n,), *AGENT_IDS, "agent ids")
-        if n > 1 and not np.all(np.diff(ids) > 0):
+        if n > 1 and not (ids[1:] > ids[:-1]).all():
             raise MessageError("agent ids not strictly ascending")
-        states = floats(ags["state"], (n, 6), np.r_[lo, -SPEED, -SPEED, -ACCELERATION, -ACCELERATION],
-                        np.r_[hi, SPEED, SPEED, ACCELERATION, ACCELERATION], "agent states")
+        states = floats(ags["state"], (n, 6), state_lo, state_hi, "agent states")
         return WorldState(
             tick=tick,
             time=number(d, "time", TIMES),
@@ -200,6 +201,7 @@ def read_summary(data: bytes) -> dict:
 POSES_SCHEMA = "hunt.poses/2"
 MAX_BODIES = 256
 POSE_POSITION = 1e3  # m, |x|, |y|, |z|
+POSE_LOW = np.array([-POSE_POSITION] * 3 + [-1.0] * 4)  # x, y, z, then a quaternion's components
 
 
 @dataclass(frozen=True)
@@ -227,7 +229,7 @@ class Poses:
         for name, p in items(d, "bodies", MAX_BODIES, dict).items():
             if not isinstance(name, str) or not 0 < len(name) <= 64:
                 raise MessageError("a body name that is not a short string")
-            a = floats(p, (7,), np.r_[[-POSE_POSITION] * 3, [-1.0] * 4], np.r_[[POSE_POSITION] * 3, [1.0] * 4], name)
+            a = floats(p, (7,), POSE_LOW, -POSE_LOW, name)
             if not 0.9 <= float(np.linalg.norm(a[3:])) <= 1.1:
                 raise MessageError(f"{name}: not a unit quaternion")
             bodies[name] = tuple(a.tolist())

@@ -39,7 +39,7 @@ from world.referee import Referee
 from world.scenario import Scenario
 from world.sim import Simulator, spawn_point
 from world.source import WorldSource
-from world.wire import WAIT, MessageError, Waiting
+from world.wire import WAIT, Waiting
 
 log = logging.getLogger("hunt")
 GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
@@ -143,15 +143,13 @@ class WorldProcess(Shell):
             self.events.put((agent, agent in accepted))
 
     def _on_hello(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            h = Hello.unpack(sample.payload.to_bytes())
-            if Keys.last_int(key) != h.agent_id:
-                raise MessageError(f"the hello of agent {h.agent_id} on another agent's key")
-        except MessageError as exc:
-            self.drops.drop(key, str(exc))
-            return
-        self._offer(("hello", key, h))
+        h = self.drops.read(sample, Hello.unpack, Keys.not_own)
+        if h is not None:
+            self._offer(("hello", str(sample.key_expr), h))
+
+    def _ours(self, msg, key: str) -> str | None:
+        """Why a setpoint or status is not of this episode on its own agent's key, or None."""
+        return Keys.not_own(msg, key) or (None if msg.episode == self.episode else f"a message of episode {msg.episode}")
 
     def _offer(self, entry) -> None:
         """Take a decoded hello, status or round record, or let it wait for its sender's token."""
@@ -187,20 +185,18 @@ class WorldProcess(Shell):
 
     def _on_setpoint(self, sample) -> None:
         now = time.monotonic()
-        key = str(sample.key_expr)
-        try:
-            sp = Setpoint.unpack(sample.payload.to_bytes())
-            if Keys.last_int(key) != sp.agent_id:
-                raise MessageError(f"setpoint of agent {sp.agent_id} on another agent's key")
-            if sp.episode != self.episode:
-                raise MessageError(f"a setpoint of episode {sp.episode}")
-        except MessageError as exc:
-            self.drops.drop(key, str(exc))
+        sp = self.drops.read(sample, Setpoint.unpack, Keys.not_own)
+        if sp is None:
             return
         with self._lock:
             why = None
             if not self.agents.accepted(sp.agent_id, sp.incarnation):
                 why = f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
+            elif sp.episode != self.episode:
+                if sp.episode < self.episode:  # a member's answer to (or hover after) an earlier episode
+                    self.late += 1
+                else:
+                    why = f"a setpoint of episode {sp.episode}"
             elif sp.tick > self._tick:
                 why = f"a setpoint for tick {sp.tick}, not yet published"
             elif sp.tick == self._tick and sp.agent_id not in self._answers:
@@ -211,29 +207,18 @@ class WorldProcess(Shell):
             elif sp.tick < self._tick:
                 self.late += 1
         if why is not None:
-            self.drops.drop(key, why)
+            self.drops.drop(str(sample.key_expr), why)
 
     def _on_status(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            st = Status.unpack(sample.payload.to_bytes())
-            if Keys.last_int(key) != st.agent_id or st.episode != self.episode:
-                raise MessageError(f"a status of agent {st.agent_id} episode {st.episode} on {key}")
-        except MessageError as exc:
-            self.drops.drop(key, str(exc))
-            return
-        self._offer(("status", key, st))
+        st = self.drops.read(sample, Status.unpack, self._ours)
+        if st is not None:
+            self._offer(("status", str(sample.key_expr), st))
 
     def _on_round(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            rec = RoundRecord.unpack(sample.payload.to_bytes())
-            if rec.episode != self.episode:
-                raise MessageError(f"a round record of episode {rec.episode}")
-        except MessageError as exc:
-            self.drops.drop(key, str(exc))
-            return
-        self._offer(("round record", key, rec))
+        rec = self.drops.read(sample, RoundRecord.unpack,
+                              lambda r, key: None if r.episode == self.episode else f"a round record of episode {r.episode}")
+        if rec is not None:
+            self._offer(("round record", str(sample.key_expr), rec))
 
     def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
         """Until every agent in `ids` has a token (refused or not: it is there) and each of `extra_tokens`."""

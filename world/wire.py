@@ -124,7 +124,11 @@ def floats(values, shape: tuple[int, ...], low, high, name: str) -> np.ndarray:
     if a.dtype.kind not in "iuf":
         raise MessageError(f"{name}: not an array of numbers")
     a = a.astype(float, copy=False)
-    if not np.all((a >= low) & (a <= high)):  # NaN fails too
+    if isinstance(low, (int, float)) and isinstance(high, (int, float)):
+        inside = a.min() >= low and a.max() <= high  # NaN fails too
+    else:
+        inside = ((a >= low) & (a <= high)).all()
+    if not inside:
         raise MessageError(f"{name}: a number outside [{low}, {high}]")
     return a
 
@@ -138,7 +142,7 @@ def ints(values, shape: tuple[int, ...], low, high, name: str) -> np.ndarray:
         raise MessageError(f"{name}: array of shape {a.shape}, expected {shape}")
     if a.dtype.kind not in "iu":
         raise MessageError(f"{name}: not an array of integers")
-    if not np.all((a >= low) & (a <= high)):
+    if not (a.min() >= low and a.max() <= high):
         raise MessageError(f"{name}: an integer outside [{low}, {high}]")
     return a.astype(np.int64, copy=False)
 
