@@ -9,13 +9,12 @@ from dataclasses import replace
 
 import pytest
 
-from world import scenario_file
-from world.generator import generate
-
 from tests.test_distributed import client, start_swarm
 from tests.test_protocol import finish, wait_until
 from tools.fuzz import RECEIVERS, Fuzzer, loopback_only
 from tools.net import Keys
+from world import scenario_file
+from world.generator import generate
 
 SECONDS, RATE = 60.0, 1000.0
 
@@ -30,23 +29,30 @@ def expected_drops(sent: dict, agents: int) -> dict:
     return out
 
 
-@pytest.mark.slow
-def test_sixty_seconds_of_hostile_traffic_on_every_key(tmp_path):
-    scenario = tmp_path / "long.toml"  # an episode that outlasts the fuzzing, the ring held after the capture
-    scenario_file.save(replace(generate("static", 10, 5, 0), time_limit=SECONDS + 8), str(scenario))
+def fuzzed_hunt(tmp_path, seconds: float, rate: float, seed: int = 13) -> tuple[dict, dict, float, str]:
+    """A realtime hunt (static, 10 obstacles, seed 0) that outlasts `seconds` of fuzzing at `rate` Hz, the ring
+    held after the capture: (summary, messages sent by key, how long the sending took, the swarm's stderr)."""
+    scenario = tmp_path / "long.toml"
+    scenario_file.save(replace(generate("static", 10, 5, 0), time_limit=seconds + 8), str(scenario))
     tag, endpoint, proc, listener = start_swarm(tmp_path, "--scenario-file", str(scenario), "--hold", "1000")
     loopback_only(endpoint)
     s = client(endpoint)
-    fuzzer = Fuzzer(s, Keys(tag), seed=13)
+    fuzzer = Fuzzer(s, Keys(tag), seed=seed)
     try:
         assert wait_until(lambda: listener.time > 0.5 and fuzzer.episode, 60)
         started = time.monotonic()
-        sent = fuzzer.run(SECONDS, RATE)
+        sent = fuzzer.run(seconds, rate) if rate > 0 else {}
         took = time.monotonic() - started
     finally:
         fuzzer.close()
         s.close()
     summary, err = finish(proc, listener)
+    return summary, sent, took, err
+
+
+@pytest.mark.slow
+def test_sixty_seconds_of_hostile_traffic_on_every_key(tmp_path):
+    summary, sent, took, err = fuzzed_hunt(tmp_path, SECONDS, RATE)
     assert "Traceback" not in err
     assert sum(sent.values()) >= 0.9 * SECONDS * RATE and took < SECONDS + 5 and all(sent.values())
     assert summary["captured"] and summary["collisions"] == 0 and summary["aborted"] is None
