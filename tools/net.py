@@ -90,6 +90,7 @@ class Keys:
         self.alive_worlds = f"{p}/alive/world/**"
         self.alive_coordinators = f"{p}/alive/coordinator/**"
         self.alive_recorder = f"{p}/alive/recorder"
+        self.alive_viewer = f"{p}/alive/viewer"
         self.everything = f"{p}/**"
 
     def setpoint(self, agent_id: int) -> str:
