@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 from dataclasses import dataclass, field
 
 from agent.dynamics import MAX_TILT_DEG
@@ -240,8 +239,7 @@ def flat_fields(params) -> dict:
 
 def fingerprint(version: str, params: dict) -> str:
     """What every agent of a swarm must share: the code's version and every parameter, hashed."""
-    text_ = json.dumps({"version": version, "params": params}, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text_.encode()).hexdigest()[:FINGERPRINT_LEN]
+    return hashlib.sha256(pack([version, sorted(params.items())])).hexdigest()[:FINGERPRINT_LEN]
 
 
 @dataclass(frozen=True)
@@ -393,9 +391,17 @@ class Roster:
     def hello_of(self, name) -> Hello | None:
         return self._hellos.get((name, self.bound(name)))
 
+    def _peer(self, name):
+        ref = self.reference()
+        return next((n for n in sorted(self._live, key=str) if n != name and self.fingerprint(n) == ref), None)
+
+    def can_say_why(self, name, own: Hello | None = None) -> bool:
+        """The hellos `why_refused` needs are here: the member's and a member's that is not refused."""
+        peer = self._peer(name)
+        return (own or self.hello_of(name)) is not None and peer is not None and self.hello_of(peer) is not None
+
     def why_refused(self, name, own: Hello | None = None) -> str:
         """How a refused member differs from the swarm, from its hello (`own`: the caller's, if it is that
         member) and the hello of a member that is not refused."""
-        ref = self.reference()
-        peer = next((n for n in sorted(self._live, key=str) if n != name and self.fingerprint(n) == ref), None)
+        peer = self._peer(name)
         return difference(own or self.hello_of(name), None if peer is None else self.hello_of(peer))

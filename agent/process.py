@@ -179,6 +179,7 @@ class AgentProcess(Shell):
         self._say_hello = True
         self.duplicate_of: int | None = None
         self._logged: set = set()
+        self._refused_since = 0.0  # when this agent was first not a member of a world state
         self.hovers = 0
         self.episode = 0  # the episode of the last state answered
         self.episode_over = False  # the world said the episode ended: hover quietly
@@ -226,8 +227,8 @@ class AgentProcess(Shell):
                     self.agents.hello(self.hello)
                 if self.agents.elder(name, self.me) is not None:  # two started at once: the younger stops
                     self.duplicate_of = self.agents.elder(name, self.me)
-            if role != "agent" and bound is not None and bound != before:
-                self._say_hello = True  # a new world or coordinator: it has not heard our hello
+            if not gone and bound is not None and bound != before and (role, name) != ("agent", self.agent_id):
+                self._say_hello = True  # a new world, coordinator or agent: it has not heard our hello
             for entry in self.waiting.retry(self._take, time.monotonic()):
                 self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for")
 
@@ -340,8 +341,11 @@ class AgentProcess(Shell):
             mine = self.agents.accepted(self.agent_id, self.me)
             why = {a: self.agents.why_refused(a) for a in refused}
             own_why = self.agents.why_refused(self.agent_id, self.hello) if not mine else ""
+            can_say = self.agents.can_say_why(self.agent_id, self.hello)
         if self.agent_id not in members:
-            if not mine:
+            # refused: one line, once a peer's hello can say how we differ (the peers say it when we appear)
+            since = self._refused_since = self._refused_since or time.monotonic()
+            if not mine and (can_say or time.monotonic() - since > self.waiting.patience):
                 self._once(("self", world.episode), "agent %d is refused by the swarm (%s); its drone does not hunt",
                            self.agent_id, own_why)
             return  # not hunting in this state (joining, refused, or the world took it for gone)

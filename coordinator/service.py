@@ -49,9 +49,17 @@ class Coordinator(Shell):
         self._refused_logged: set = set()
         put = lambda kind: lambda item: self.events.put((kind, item))
         liveliness = session.liveliness()
-        self._entities = [session.liveliness().declare_token(keys.alive_coordinator(self.me))]
+        # listening before the token appears (the agents say their hellos when they see it); answering only
+        # once no other coordinator is found
+        self._entities = [
+            liveliness.declare_subscriber(keys.alive_coordinators, put("alive"), history=True),
+            liveliness.declare_subscriber(keys.alive_agents, put("alive"), history=True),
+            liveliness.declare_subscriber(keys.alive_worlds, put("alive"), history=True),
+            session.declare_subscriber(keys.world_state, put("world")),
+            session.declare_subscriber(keys.hellos, put("hello")),
+            liveliness.declare_token(keys.alive_coordinator(self.me)),
+        ]
         try:
-            self._entities.append(liveliness.declare_subscriber(keys.alive_coordinators, put("alive"), history=True))
             others = [t for t in self._tokens(keys.alive_coordinators) if t != self.me]
             if others:
                 raise Duplicate(f"a coordinator is already running (incarnation {min(others)}); this one does not start")
@@ -61,10 +69,6 @@ class Coordinator(Shell):
         self._round_pub = session.declare_publisher(keys.coordinator_round)
         self._entities += [
             self._round_pub,
-            liveliness.declare_subscriber(keys.alive_agents, put("alive"), history=True),
-            liveliness.declare_subscriber(keys.alive_worlds, put("alive"), history=True),
-            session.declare_subscriber(keys.world_state, put("world")),
-            session.declare_subscriber(keys.hellos, put("hello")),
             session.declare_subscriber(keys.claims_ops, put("put")),
             session.declare_queryable(keys.turns, put("query")),
             session.declare_queryable(keys.claims, put("query")),
@@ -203,7 +207,7 @@ class Coordinator(Shell):
         a = self.agents
         for agent in a.names():
             mark = (agent, a.bound(agent), a.reference())
-            if not a.accepted(agent) and mark not in self._refused_logged and a.hello_of(agent) is not None:
+            if not a.accepted(agent) and mark not in self._refused_logged and a.can_say_why(agent):
                 self._refused_logged.add(mark)
                 log.warning("agent %d refused: %s", agent, a.why_refused(agent))
 

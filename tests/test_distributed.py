@@ -145,11 +145,16 @@ class Listener:
 
 
 def start_swarm(tmp_path, *args: str):
-    """`hunt sim` on a router of its own at a known socket, and a Listener on it: (tag, endpoint, process, listener)."""
+    """`hunt sim` on a router of its own at a known socket, and a Listener on it: (tag, endpoint, process, listener).
+    Its stderr goes to a file (`proc.stderr_path`): a pipe nobody reads until the end fills up and blocks the
+    children's writes."""
     tag = prefix()
     endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    err = open(tmp_path / "swarm.err", "w")
     proc = subprocess.Popen(HUNT + ["sim", "--json", "--prefix", tag, "--listen", endpoint, *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                            stdout=subprocess.PIPE, stderr=err, text=True, cwd=ROOT)
+    err.close()
+    proc.stderr_path = tmp_path / "swarm.err"
     while not os.path.exists(f"{tmp_path}/router.sock") and proc.poll() is None:
         time.sleep(0.05)
     return tag, endpoint, proc, Listener(endpoint, tag)

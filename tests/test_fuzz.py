@@ -53,10 +53,12 @@ def fuzzed_hunt(tmp_path, seconds: float, rate: float, seed: int = 13) -> tuple[
 @pytest.mark.slow
 def test_sixty_seconds_of_hostile_traffic_on_every_key(tmp_path):
     summary, sent, took, err = fuzzed_hunt(tmp_path, SECONDS, RATE)
+    seen = {k: summary[k] for k in ("captured", "collisions", "held_in_ring", "deadline_misses", "latency_ms", "membership",
+                                    "refused", "aborted")}
     assert "Traceback" not in err
     assert sum(sent.values()) >= 0.9 * SECONDS * RATE and took < SECONDS + 5 and all(sent.values())
-    assert summary["captured"] and summary["collisions"] == 0 and summary["aborted"] is None
-    assert summary["held_in_ring"] > 0.95
-    assert summary["refused"] == [] and summary["membership"] == []  # no one was taken for another
+    assert summary["captured"] and summary["collisions"] == 0 and summary["aborted"] is None, seen
+    assert summary["held_in_ring"] > 0.95, seen
+    assert summary["refused"] == [] and summary["membership"] == [], seen  # no one was taken for another
     assert summary["drops"] == expected_drops(sent, 5)  # every message dropped by every receiver, once
-    assert summary["deadline_misses"] <= 0.05 * summary["latency_ms"]["n"]  # no stall
+    assert summary["deadline_misses"] <= 0.05 * summary["latency_ms"]["n"], seen  # no stall

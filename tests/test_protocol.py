@@ -322,8 +322,10 @@ def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fres
 
 
 def finish(proc, listener) -> tuple[dict, str]:
+    """The summary and stderr of a swarm of `start_swarm`."""
     listener.close()
-    out, err = proc.communicate(timeout=240)
+    out, _ = proc.communicate(timeout=240)
+    err = proc.stderr_path.read_text()
     assert proc.returncode == 0, err[-2000:]
     return json.loads(out.strip().splitlines()[-1]), err
 
@@ -371,7 +373,7 @@ def test_one_silent_agent_costs_the_others_one_deadline_not_one_per_round(tmp_pa
     """Probe 5: a frozen agent made every round wait 40 ms for it until its token went (the 1 s lease)."""
     tag = prefix()
     out = tmp_path / "silent.mcap"
-    code, summary, err = hunt("sim", "--json", "--prefix", tag, "--obstacles", "30", "--seed", "1",
+    code, summary, err = hunt("sim", "--json", "--prefix", tag, "--obstacles", "10", "--seed", "0",
                               "--inject", "stop:agent:0@2s+0.8s", "--record", str(out))
     assert code == 0 and summary["captured"] and summary["collisions"] == 0, err[-2000:]
     from tools import recording

@@ -242,22 +242,32 @@ def setup_logging(role: str, verbose: bool = False) -> None:
 
 class DropCounter:
     """Garbled, foreign, out-of-range or misaddressed messages: dropped, counted by key expression (`Keys.pattern`),
-    warned about (the first few, then every 100th)."""
+    warned about: the first few one by one, then at most one line every `QUIET` seconds (a flood of hostile
+    messages must not become a flood of lines)."""
+
+    FIRST, QUIET = 5, 10.0
 
     def __init__(self, keys: Keys | None = None) -> None:
         self.keys = keys
         self.count = 0
         self.by_key: dict[str, int] = {}
         self._lock = threading.Lock()
+        self._said_at, self._said = 0.0, 0  # when the last line was written, and the count then
 
     def drop(self, key: str, reason: str) -> None:
         pattern = self.keys.pattern(key) if self.keys is not None else str(key)[:64]
+        now = time.monotonic()
         with self._lock:
             self.count += 1
             n = self.count
             self.by_key[pattern] = self.by_key.get(pattern, 0) + 1
-        if n <= 5 or n % 100 == 0:
+            say = n <= self.FIRST or now - self._said_at >= self.QUIET
+            if say:
+                since, self._said_at, self._said = self._said, now, n
+        if say and n <= self.FIRST:
             log.warning("dropped a message on %s (%s); %d dropped so far", key, reason, n)
+        elif say:
+            log.warning("dropped %d more messages, the last on %s (%s); %d dropped so far", n - since, key, reason, n)
 
     def read(self, sample, decode, check=None):
         """The message in a Zenoh sample, or None if it is dropped (and counted): `decode(payload)` must succeed

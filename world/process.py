@@ -77,21 +77,14 @@ class WorldProcess(Shell):
         self.membership: list[dict] = []
         self.refused: list[dict] = []
         self._refused_noted: set = set()
+        self._refused_since: dict = {}  # (agent, incarnation) -> when it was first seen refused
         self.counts: dict[str, dict] = {}  # "agent <id>" / "coordinator" -> its drop counts (from its messages)
         self.waiting = Waiting()  # hellos, statuses, round records that came before their sender's token
         self.aborted: str | None = None
         liveliness = session.liveliness()
-        self._entities = [session.liveliness().declare_token(keys.alive_world(self.episode))]
-        try:
-            self._entities.append(liveliness.declare_subscriber(keys.alive_worlds, self._on_alive, history=True))
-            others = [t[2] for t in self._tokens(keys.alive_worlds) if t[2] != self.episode]
-            if others:
-                raise Duplicate(f"a world is already running (episode {min(others)}); this one does not start")
-        except BaseException:
-            self.close()
-            raise
         self._pub = session.declare_publisher(keys.world_state)
-        self._entities += [
+        # subscribed before the token appears: the agents say their hellos when they see it
+        self._entities = [
             self._pub,
             session.declare_subscriber(keys.setpoints, self._on_setpoint),
             session.declare_subscriber(keys.statuses, self._on_status),
@@ -99,7 +92,16 @@ class WorldProcess(Shell):
             session.declare_subscriber(keys.coordinator_round, self._on_round),
             liveliness.declare_subscriber(keys.alive_agents, self._on_alive, history=True),
             liveliness.declare_subscriber(keys.alive_coordinators, self._on_alive, history=True),
+            liveliness.declare_subscriber(keys.alive_worlds, self._on_alive, history=True),
+            liveliness.declare_token(keys.alive_world(self.episode)),
         ]
+        try:
+            others = [t[2] for t in self._tokens(keys.alive_worlds) if t[2] != self.episode]
+            if others:
+                raise Duplicate(f"a world is already running (episode {min(others)}); this one does not start")
+        except BaseException:
+            self.close()
+            raise
 
     def _tokens(self, key: str) -> list[tuple]:
         return [t for t in map(self.keys.token, live_tokens(self.session, key)) if t is not None]
@@ -243,7 +245,10 @@ class WorldProcess(Shell):
                 self.drops.drop(entry[1], f"a {entry[0]} nothing vouched for in {self.waiting.patience:.0f} s")
             for agent in self.agents.names():
                 if not self.agents.accepted(agent):
-                    self._note(f"agent {agent}", self.agents.bound(agent), self.agents.why_refused(agent), "fingerprint")
+                    # one line once its hello can say how it differs (it comes after its token), or after a second
+                    since = self._refused_since.setdefault((agent, self.agents.bound(agent)), time.monotonic())
+                    if self.agents.can_say_why(agent) or time.monotonic() - since > self.waiting.patience:
+                        self._note(f"agent {agent}", self.agents.bound(agent), self.agents.why_refused(agent), "fingerprint")
         while True:
             try:
                 agent, up = self.events.get_nowait()
