@@ -203,13 +203,10 @@ class AgentProcess(Shell):
         self._entities.append(session.liveliness().declare_token(keys.alive_agent(agent_id, self.me, self.hello.fingerprint)))
 
     def _on_token(self, sample) -> None:
-        key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
-        t = self.keys.token(key)
+        t = self.drops.read_token(sample)
         if t is None:
-            if not gone:
-                self.drops.drop(key, "not a token of this protocol")
             return
-        role, name, inc, fp = t
+        role, name, inc, fp, gone = t
         with self._new:
             roster = {"agent": self.agents, "world": self.worlds, "coordinator": self.coordinators}[role]
             before = roster.bound(name)

@@ -93,8 +93,8 @@ class Coordinator(Shell):
         now = time.monotonic()
         key = str(item.key_expr)
         if kind == "alive":
-            out = self._alive(key, str(item.kind).endswith("DELETE"), now)
-            return out + self._retry(now)
+            t = self.drops.read_token(item)
+            return [] if t is None else self._alive(*t, now) + self._retry(now)
         data = item.payload.to_bytes() if item.payload is not None else b""
         token = item if kind == "query" else None
         decoder = {"world": WorldState.unpack, "hello": Hello.unpack}.get(kind, ClaimOp.unpack)
@@ -167,13 +167,7 @@ class Coordinator(Shell):
             return WAIT  # the next episode's world token may be on its way (the last one's ops wait in vain)
         return None
 
-    def _alive(self, key: str, gone: bool, now: float) -> list:
-        t = self.keys.token(key)
-        if t is None:
-            if not gone:
-                self.drops.drop(key, "not a token of this protocol")
-            return []
-        role, name, inc, fp = t
+    def _alive(self, role: str, name, inc: int, fp: str, gone: bool, now: float) -> list:
         roster = {"agent": self.agents, "world": self.worlds, "coordinator": self.coordinators}[role]
         before = roster.accepted_names() if role == "agent" else roster.bound(name)
         if gone:

@@ -283,6 +283,17 @@ class DropCounter:
             return None
         return msg
 
+    def read_token(self, sample) -> tuple | None:
+        """A liveliness change as (role, name, incarnation, fingerprint, gone) (`Keys.token`), or None for a
+        key that is not a token of this protocol (counted when it appears)."""
+        key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
+        t = self.keys.token(key)
+        if t is None:
+            if not gone:
+                self.drop(key, "not a token of this protocol")
+            return None
+        return (*t, gone)
+
     def snapshot(self) -> dict[str, int]:
         with self._lock:
             return dict(self.by_key)

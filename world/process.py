@@ -115,13 +115,10 @@ class WorldProcess(Shell):
         log.warning("%s (incarnation %d) refused: %s", who, inc, reason)
 
     def _on_alive(self, sample) -> None:
-        key, gone = str(sample.key_expr), str(sample.kind).endswith("DELETE")
-        t = self.keys.token(key)
+        t = self.drops.read_token(sample)
         if t is None:
-            if not gone:
-                self.drops.drop(key, "not a token of this protocol")
             return
-        role, name, inc, fp = t
+        role, name, inc, fp, gone = t
         with self._lock:
             if role == "world":
                 if not gone and inc != self.episode:
