@@ -4,8 +4,9 @@ State x = [x, y, vx, vy, ax, ay]; input u = [ux, uy], the desired accelerations.
 radio delay are a first-order lag: d(a)/dt = alpha * (u - a), alpha = 5.5759 1/s for the Crazyflie 2.1.
 Linearised at hover, u_x = g * pitch and u_y = -g * roll (eq. 1, angles in radians).
 
-This module is the drone's physics, not the hunting algorithm: the simulator integrates with it and the agent
-predicts with it, so there is exactly one copy of the model.
+This module is the physics, not the hunting algorithm: the drone model and how the obstacles move (straight
+lines bouncing off the walls). The simulator integrates with it and the agent predicts with it, so there is
+exactly one copy of each model.
 """
 
 from __future__ import annotations
@@ -53,6 +54,33 @@ def step(states: np.ndarray, u: np.ndarray, dt: float = DT, alpha: float = ALPHA
     """Advance states (..., 6) under inputs (..., 2) held for dt."""
     fx, fu = discrete_model(dt, alpha)
     return states @ fx.T + u @ fu.T
+
+
+def bounce(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, arena: tuple[float, float], dt: float = DT):
+    """One step of the obstacles' motion: constant velocity, reflected elastically off the walls (a circle that
+    would cross a wall is mirrored back in and its velocity component flips). (M, 2), (M, 2), (M,) -> the same."""
+    p = positions + dt * velocities
+    v = velocities
+    r = radii[:, None]
+    size = np.asarray(arena, dtype=float)[None, :]
+    low = p - r < 0
+    high = p + r > size
+    p = np.where(low, 2 * r - p, p)
+    p = np.where(high, 2 * (size - r) - p, p)
+    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
+    return p, v
+
+
+def obstacle_tracks(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, arena: tuple[float, float],
+                    steps: int, dt: float = DT) -> np.ndarray:
+    """Positions (steps + 1, M, 2) at t = 0, dt, ..., steps dt, as `bounce` moves them."""
+    out = np.empty((steps + 1, len(radii), 2))
+    out[0] = positions
+    p, v = positions, velocities
+    for k in range(steps):
+        p, v = bounce(p, v, radii, arena, dt)
+        out[k + 1] = p
+    return out
 
 
 def max_acceleration(max_tilt_deg: float = MAX_TILT_DEG, g: float = G) -> float:

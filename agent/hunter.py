@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import costgrid, planner
-from agent.avoidance import Surroundings, beta_input, brake_filter, surface_distances
+from agent.avoidance import Surroundings, beta_input, surface_distances
 from agent.dynamics import acceleration_to_setpoint
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_one
@@ -31,6 +31,7 @@ from agent.lqr import tracking_gain
 from agent.messages import Setpoint
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, PLAN_CLASS, SlotTable
+from agent.safety import SafetyScene, safe_input
 from agent.tracking import spline_reference, tracking_input
 from coordinator.table import derived_claims
 from world.messages import WorldState
@@ -54,6 +55,7 @@ class Forecast:
     _pred_state: np.ndarray | None = field(default=None, repr=False)
     _cost: np.ndarray | None = field(default=None, repr=False)
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
+    _safety: SafetyScene | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
@@ -89,6 +91,14 @@ class Forecast:
         w = self.world
         t = self.params.dt_plan * np.arange(layers)
         return w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+
+    def safety_scene(self) -> SafetyScene:
+        """What the safety layer of every agent needs from this world state (computed once)."""
+        if self._safety is None:
+            w = self.world
+            self._safety = SafetyScene(w.agent_states, w.agent_radii, w.obstacle_positions, w.obstacle_velocities,
+                                       w.obstacle_radii, w.arena, self.params.safety, self.params.drone)
+        return self._safety
 
     @property
     def grid(self) -> costgrid.Grid:
@@ -198,6 +208,7 @@ class Hunter:
         self._members: tuple[int, ...] | None = None
         self._phi_d: np.ndarray | None = None
         self._planning = False  # planned last tick: leaving the planner needs a clear exit_window
+        self._avoiding: dict[int, tuple] = {}  # how the safety layer avoids each moving obstacle in its way
 
     def assignment(self, world: WorldState) -> np.ndarray:
         """Desired angle of every agent row, by the Hungarian algorithm on the positions at the tick the current
@@ -213,7 +224,7 @@ class Hunter:
 
     def prepare(self, world: WorldState, planning: bool = True) -> Intent:
         """Steps 1-10 for this agent. `planning=False` (no reservation table reachable): encircle with beta and
-        the brake filter only."""
+        the safety layer only."""
         row = world.index_of(self.agent_id)
         if world.stale:
             return Intent("hover", (ENCIRCLE_CLASS, self.agent_id), np.zeros(2), None, row)
@@ -227,7 +238,7 @@ class Hunter:
             np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]]),
             np.concatenate([world.obstacle_radii, world.agent_radii[others]]),
             np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]]),
-            world.arena, is_agent, np.where(is_agent, p.brake_share, 1.0),
+            world.arena, is_agent,
         )
         u_beta, active = beta_input(state[0:2], state[2:4], near, p.beta, p.a_max if p.beta_closing else 0.0, p.alpha)
         if active and p.beta_mode == "replace":
@@ -243,13 +254,13 @@ class Hunter:
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
         """Steps 11-16 for this agent: a planner plans in its turn and tracks its path; then the beta term, the
-        brake filter, the setpoint; the agent's part of the round ends (`table.done`)."""
+        safety layer, the setpoint; the agent's part of the round ends (`table.done`)."""
         mode, u, p = intent.mode, intent.u, self.params
         state = world.agent_states[intent.row]
         path = None
         if mode == "plan":
             path = self._plan(world, intent, table)
-            if path is None:  # walled in for now: brake and hold position; beta still guards
+            if path is None:  # walled in for now: brake and hold position; beta and the safety layer still guard
                 mode, u = "hover", self.hold(state)
             else:
                 ref, jerk = spline_reference(path, p.dt_plan, 0.0)
@@ -258,8 +269,8 @@ class Hunter:
         if intent.u_beta is not None:
             u = limit_one(u + intent.u_beta, state, p.drone)
             mode = "beta"
-        if p.brake and intent.near is not None:
-            u, _ = brake_filter(u, state, intent.near, p.drone, p.brake_gap)
+        if p.safety_layer and intent.forecast is not None:
+            u, _ = safe_input(u, intent.forecast.safety_scene(), intent.row, self._avoiding)
         roll, pitch, _ = acceleration_to_setpoint(u, 0.0, p.max_tilt_deg)
         setpoint = Setpoint(self.agent_id, int(world.tick), roll, pitch, 0.0, p.height, mode)
         fc = intent.forecast

@@ -11,6 +11,10 @@ from dataclasses import dataclass, field
 from agent import dynamics
 from agent.avoidance import BetaParams
 from agent.lqr import EncirclementWeights, TrackingWeights
+from agent.safety import SafetyParams
+
+
+GROUPS = ("weights", "tracking", "beta", "safety")  # nested parameter groups; their field names are unique
 
 
 @dataclass(frozen=True)
@@ -23,6 +27,7 @@ class Params:
     weights: EncirclementWeights = field(default_factory=EncirclementWeights)
     tracking: TrackingWeights = field(default_factory=TrackingWeights)
     beta: BetaParams = field(default_factory=BetaParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
     window: float = 3.0  # s, t_w: prediction and planning window (paper: 3 s)
     exit_window: float = 8.0  # s, horizon a planning agent's encirclement must be clear over to stop planning
     final_approach: float = 0.75  # m: this close to its slot an agent encircles (a grid cell cannot hit a 0.1 m ring)
@@ -37,10 +42,8 @@ class Params:
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
-    beta_closing: bool = False  # the beta range also grows with the closing speed (the brake filter does that job)
-    brake: bool = True  # the brake filter (agent/avoidance.py) has the last word on every input
-    brake_gap: float = 0.05  # m, surface gap the brake filter keeps
-    brake_share: float = 1.0  # part of the braking between two agents each takes on (0.5: trust the other's filter)
+    beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)
+    safety_layer: bool = True  # the safety layer (agent/safety.py, docs/safety.md) has the last word on every input
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
     def __post_init__(self) -> None:
@@ -70,7 +73,7 @@ class Params:
     def with_overrides(self, values: dict[str, float]) -> "Params":
         """Set fields by name; nested ones too ("k_s", "c1", "k_p" reach the weight groups). Unknown names
         raise KeyError naming the field."""
-        top, groups = {}, {"weights": {}, "tracking": {}, "beta": {}}
+        top, groups = {}, {g: {} for g in GROUPS}
         for name, value in values.items():
             if name in {f.name for f in dataclasses.fields(self)} and name not in groups:
                 top[name] = _convert(getattr(self, name), value)
@@ -91,8 +94,8 @@ class Params:
     @staticmethod
     def names() -> list[str]:
         p = Params()
-        names = [f.name for f in dataclasses.fields(p) if f.name not in ("weights", "tracking", "beta")]
-        for group in ("weights", "tracking", "beta"):
+        names = [f.name for f in dataclasses.fields(p) if f.name not in GROUPS]
+        for group in GROUPS:
             names += [f.name for f in dataclasses.fields(getattr(p, group))]
         return names
 

@@ -108,12 +108,12 @@ def test_a_dense_arena_captures_without_collision():
 
 
 def test_the_papers_variant_still_hunts():
-    # 4-connected planner, the target's cell as the goal, beta alone when active, no brake filter
-    s = run("static", 10, 0, connectivity=4, plan_goal="target", beta_mode="replace", brake=False)
+    # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer
+    s = run("static", 10, 0, connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False)
     assert s["captured"], s
 
 
-@pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "brake=maybe", "plan_goal=center"])
+@pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "safety_layer=maybe", "plan_goal=center"])
 def test_bad_param_values_are_one_clear_error(bad, capsys):
     assert main(["sim", "--inprocess", "--param", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()

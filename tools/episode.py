@@ -23,6 +23,7 @@ class Trace:
 
     times: list = field(default_factory=list)
     agents: list = field(default_factory=list)  # (N, 2) per tick
+    states: list = field(default_factory=list)  # (N, 6) per tick: x, y, vx, vy, ax, ay
     target: list = field(default_factory=list)
     obstacles: list = field(default_factory=list)
     modes: list = field(default_factory=list)  # list of mode strings per tick
@@ -30,6 +31,7 @@ class Trace:
     def add(self, world, modes) -> None:
         self.times.append(world.time)
         self.agents.append(world.agent_states[:, 0:2].copy())
+        self.states.append(world.agent_states.copy())
         self.target.append(world.target_position.copy())
         self.obstacles.append(world.obstacle_positions.copy())
         self.modes.append(modes)

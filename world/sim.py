@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, setpoint_to_acceleration, step
+from agent.dynamics import ALPHA, DT, bounce, setpoint_to_acceleration, step
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
@@ -130,18 +130,9 @@ class Simulator:
             self.remove_agent(int(agent_id))
 
     def _move_obstacles(self) -> None:
-        if not len(self.obstacle_radii):
-            return
-        p = self.obstacle_positions + self.dt * self.obstacle_velocities
-        v = self.obstacle_velocities
-        r = self.obstacle_radii[:, None]
-        size = np.asarray(self.scenario.arena, dtype=float)[None, :]
-        low = p - r < 0
-        high = p + r > size
-        p = np.where(low, 2 * r - p, p)
-        p = np.where(high, 2 * (size - r) - p, p)
-        v = np.where(low & (v < 0) | high & (v > 0), -v, v)
-        self.obstacle_positions, self.obstacle_velocities = p, v
+        if len(self.obstacle_radii):
+            self.obstacle_positions, self.obstacle_velocities = bounce(
+                self.obstacle_positions, self.obstacle_velocities, self.obstacle_radii, self.scenario.arena, self.dt)
 
     def poses(self) -> None:
         return None  # simulated drones need no extpos

@@ -1,0 +1,402 @@
+"""The safety layer: the last word on every input an MPC agent sends, in every mode and every clock. What it
+guarantees, and under which assumptions, is written in docs/safety.md; tests/test_safety.py pins each claim.
+
+The backup is braking: u_b(x) = -k v (k = `brake_gain`), velocity damping through the attitude lag. It is
+linear, it never asks for more than the attitude limit from any state the speed limit leaves, and it brings
+the drone to rest. An input u is admissible when, after flying u for one control period and braking with u_b
+from then on, the drone stays `safety_gap` clear of
+  - every wall and every static obstacle, until it is at rest (then forever),
+  - every other agent that brakes the same way (each agent takes its `pair_share` of what a pair needs),
+and (soft: when nothing admissible meets them, as little violation as possible) stays clear of every moving
+obstacle, predicted at constant velocity bouncing off the walls, over `safety_horizon` seconds.
+
+The drone model is linear and so is the backup, so the braking trajectory is affine in u: position at sample s
+is B_s + m_s (u - u_b) with B_s the trajectory of braking from now (u = u_b). "Outside a circle" is replaced by
+the tangent half-plane at B_s, which lies outside the circle, so every requirement becomes a linear constraint
+on u and the nearest input to the nominal one is a small QP (`quadprog`). Braking on (u = u_b) continues the
+braking trajectory that was checked one tick earlier, so it meets every hard constraint again: the QP is never
+infeasible while the assumptions hold, and where they do not (an agent already too close), a hard constraint
+asks only that the gap not shrink below what braking gives. A QP the solver still refuses is answered by u_b.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import quadprog
+
+from agent.dynamics import Drone, discrete_model, obstacle_tracks
+
+POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
+TOLERANCE = 1e-9
+MET = 1e-3  # m: a moving obstacle's clearance missed by less than this counts as met
+CROSS_AHEAD = 0.5  # m: an agent crosses an obstacle's way to its other side only with this much room ahead of it
+SWITCH = 0.5  # a threatening obstacle is avoided another way when that at least halves the violation
+SWEEP_SPEED = 0.05  # m/s: an obstacle closing in faster than this (and faster than the agent) is stepped aside from
+ESCAPE_DIRECTIONS = 16
+ESCAPE_TILTS = (0.95, 0.5)  # shares of the attitude limit an escape maneuver holds
+ESCAPE_HOLDS = (2, 4, 7, 10, 15, 20)  # periods an escape maneuver holds its input before braking
+ESCAPE_GAIN = 0.01  # m: an escape maneuver replaces the QP's answer only if it keeps this much more clearance
+SOFT_CAP = 0.95  # a moving-obstacle row never asks for more than this share of the attitude limit along its normal
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    safety_gap: float = 0.05  # m, surface gap kept at every sample of every braking trajectory
+    brake_gain: float = 1.4  # 1/s: the backup u = -k v; about alpha / 4, critically damped with the lag
+    safety_horizon: float = 3.0  # s: braking trajectories and moving obstacles are checked this far ahead
+    pair_share: float = 0.5  # of a pair's requirement each agent takes on (the other takes the rest)
+    moving_weight: float = 1e4  # cost of a unit violation of a moving-obstacle constraint, against 1 per (m/s^2)^2
+
+
+@functools.lru_cache(maxsize=16)
+def braking_rows(dt: float, alpha: float, gain: float, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(R, m) for one axis: position at sample s of the braking trajectory is R[s] . [p, v, a] of now when
+    braking starts now, and grows by m[s] per unit of input held for the first period instead of braking.
+    Samples s = 0 .. steps - 1 are at t = (s + 1) dt; sample `steps` is the rest position."""
+    fx, fu = discrete_model(dt, alpha)
+    axis = [0, 2, 4]
+    f, g = fx[np.ix_(axis, axis)], fu[axis, 0]
+    a = f - np.outer(g, [0.0, gain, 0.0])
+    rows, m = [], []
+    power = np.eye(3)
+    for _ in range(steps):
+        rows.append(power[0] @ a)
+        m.append(power[0] @ g)
+        power = power @ a
+    rest = np.linalg.matrix_power(a, 4000)[0]  # the position row of the limit (the braking converges)
+    rows.append(rest @ a)
+    m.append(rest @ g)
+    r, w = np.array(rows), np.array(m)
+    r.setflags(write=False)
+    w.setflags(write=False)
+    return r, w
+
+
+@functools.lru_cache(maxsize=16)
+def maneuver_rows(dt: float, alpha: float, gain: float, steps: int, holds: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(R, M) for one axis: holding input u for h = holds[i] periods from now and braking after, the position at
+    sample s (t = (s + 1) dt) is R[i, s] . [p, v, a] + M[i, s] u."""
+    fx, fu = discrete_model(dt, alpha)
+    axis = [0, 2, 4]
+    f, g = fx[np.ix_(axis, axis)], fu[axis, 0]
+    brake = f - np.outer(g, [0.0, gain, 0.0])
+    r = np.zeros((len(holds), steps, 3))
+    m = np.zeros((len(holds), steps))
+    for i, hold in enumerate(holds):
+        x, xu = np.eye(3), np.zeros(3)  # state = x @ state0 + xu * u
+        for s in range(steps):
+            x, xu = (f @ x, f @ xu + g) if s < hold else (brake @ x, brake @ xu)
+            r[i, s], m[i, s] = x[0], xu[0]
+    r.setflags(write=False)
+    m.setflags(write=False)
+    return r, m
+
+
+@functools.lru_cache(maxsize=4)
+def input_polygon(sides: int = POLYGON_SIDES) -> tuple[np.ndarray, float]:
+    """Outward normals (sides, 2) of the polygon inscribed in the unit disc, and its inner radius."""
+    ang = 2 * np.pi * (np.arange(sides) + 0.5) / sides
+    return np.stack([np.cos(ang), np.sin(ang)], axis=1), math.cos(math.pi / sides)
+
+
+class SafetyScene:
+    """What every agent's safety layer needs from one world state, computed once per tick: each agent's braking
+    trajectory, the static obstacles, the moving obstacles' predicted tracks."""
+
+    def __init__(self, agent_states: np.ndarray, agent_radii: np.ndarray, obstacle_positions: np.ndarray,
+                 obstacle_velocities: np.ndarray, obstacle_radii: np.ndarray, arena: tuple[float, float],
+                 params: SafetyParams, drone: Drone) -> None:
+        self.params, self.drone, self.arena = params, drone, arena
+        steps = max(int(round(params.safety_horizon / drone.dt)), 1)
+        rows, self.m = braking_rows(drone.dt, drone.alpha, params.brake_gain, steps)
+        axes = agent_states.reshape(-1, 3, 2)  # (N, [p, v, a], [x, y])
+        self.axes = axes
+        self.base = np.einsum("sj,njd->nsd", rows, axes)  # (N, steps + 1, 2)
+        self.u_brake = -params.brake_gain * agent_states[:, 2:4]
+        self.radii = agent_radii
+        moving = np.hypot(obstacle_velocities[:, 0], obstacle_velocities[:, 1]) > 0 if len(obstacle_radii) else np.zeros(0, bool)
+        self.static_centers, self.static_radii = obstacle_positions[~moving], obstacle_radii[~moving]
+        self.moving_radii = obstacle_radii[moving]
+        self.moving_index = np.flatnonzero(moving)  # each moving obstacle's index in the world state
+        self.moving_tracks = obstacle_tracks(obstacle_positions[moving], obstacle_velocities[moving], self.moving_radii,
+                                             arena, steps, drone.dt)[1:]  # (steps, Mm, 2) at the samples' times
+
+
+@dataclass
+class Constraints:
+    """a . u >= b, rows normalised (|a| = 1: b is in m/s^2). For moving obstacles `b` is what the row asks, capped
+    at what an input can give (`SOFT_CAP`), and `scale` turns a row's shortfall into metres at its sample, so
+    `miss` says how close the braking trajectory still comes."""
+
+    a: np.ndarray
+    b: np.ndarray
+    scale: np.ndarray | None = None
+    asked: np.ndarray | None = None  # b before the cap
+
+    @staticmethod
+    def empty() -> "Constraints":
+        return Constraints(np.zeros((0, 2)), np.zeros(0))
+
+    def __add__(self, other: "Constraints") -> "Constraints":
+        return Constraints(np.vstack([self.a, other.a]), np.concatenate([self.b, other.b]))
+
+    def miss(self, u: np.ndarray) -> float:
+        """Metres by which input u leaves some sample short of the clearance asked (0 if none)."""
+        return float(np.max(self.scale * (self.asked - self.a @ u), initial=0.0))
+
+
+def _outside(points: np.ndarray, others: np.ndarray, need: np.ndarray, m: np.ndarray, u_brake: np.ndarray,
+             share: float, reach: float) -> Constraints:
+    """Keep `points` (K, S, 2) = B_s at least `need` (K, 1) from `others` (K, S, 2) with the tangent half-plane
+    at B_s, this agent taking `share` of it: n . u >= n . u_b + share (need - |B_s - other|) / m_s. Only rows
+    some input could violate are kept; a row already violated when braking asks only to get no closer."""
+    d = points - others
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
+    keep = deficit > -m[None, :] * reach
+    if not keep.any():
+        return Constraints.empty()
+    n = d[keep] / dist[keep][:, None]
+    rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
+    return Constraints(n, np.minimum(rhs, n @ u_brake))
+
+
+def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
+    """Walls, static obstacles and the other agents, for agent `row`."""
+    p, d = scene.params, scene.drone
+    base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
+    reach = 2 * d.a_max
+    out = Constraints.empty()
+    if len(scene.static_radii):
+        centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
+        need = (scene.static_radii + r + p.safety_gap)[:, None]
+        out = out + _outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach)
+    others = np.arange(len(scene.radii)) != row
+    if others.any():
+        theirs = scene.base[others]
+        need = (scene.radii[others] + r + p.safety_gap)[:, None]
+        out = out + _outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach)
+    w, h = scene.arena
+    lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
+    for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
+        for sign, bound in ((1.0, lo), (-1.0, hi[axis])):
+            deficit = sign * (bound - base[:, axis])
+            keep = deficit > -m * reach
+            if keep.any():
+                n = np.zeros((int(keep.sum()), 2))
+                n[:, axis] = sign
+                rhs = sign * ub[axis] + deficit[keep] / m[keep]
+                out = out + Constraints(n, np.minimum(rhs, sign * ub[axis]))
+    return out
+
+
+def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:
+    """One family of rows per threatening moving obstacle (soft), and the way each is avoided, by obstacle index:
+    ("facing",): like a static obstacle, every sample of the braking trajectory behind the tangent half-plane
+    at it (an agent running into an obstacle brakes or turns away); ("aside", n): every sample at which the
+    obstacle is alongside beyond the half-plane along the obstacle's way, on the agent's side of it, n its
+    normal (an agent that an obstacle comes at steps aside instead of being pushed ahead of it). `modes` holds
+    the way chosen before, kept while the threat lasts so the agent does not dither; a new threat is taken
+    as `classify` says."""
+    p, d = scene.params, scene.drone
+    if not len(scene.moving_radii):
+        return [], {}
+    base = scene.base[row, :-1]  # (S, 2): the samples at t = dt .. S dt
+    m = scene.m[:-1]
+    ub = scene.u_brake[row]
+    rel = base[:, None, :] - scene.moving_tracks  # (S, Mm, 2)
+    dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
+    need = scene.moving_radii + scene.radii[row] + p.safety_gap
+    threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
+    out, chosen = [], {}
+    for k in np.flatnonzero(threat):
+        key = int(scene.moving_index[k])
+        mode = modes.get(key) or classify(scene, row, k)
+        chosen[key] = mode
+        if mode[0] == "facing":
+            n = rel[:, k] / dist[:, k, None]
+            short = need[k] - dist[:, k]  # m, how much the braking trajectory falls short at each sample
+            keep = short > -m * 2 * d.a_max
+        else:  # only the samples at which the obstacle is alongside need the offset
+            normal = np.array(mode[1])
+            along = rel[:, k] @ np.array([normal[1], -normal[0]])
+            n = np.broadcast_to(normal, (len(m), 2))
+            short = need[k] - rel[:, k] @ normal
+            keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
+        if keep.any():
+            asked = n[keep] @ ub + short[keep] / m[keep]
+            # what no input can give asks for the most any can: away at nearly full tilt
+            out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
+    return out, chosen
+
+
+def classify(scene: SafetyScene, row: int, k: int) -> tuple:
+    """How agent `row` avoids moving obstacle k when it first threatens: aside when it is the obstacle that
+    closes in (faster than the agent and than `SWEEP_SPEED`), else facing it."""
+    track = scene.moving_tracks[:, k]
+    away = scene.base[row, 0] - track[0]
+    away /= max(float(np.hypot(*away)), 1e-9)
+    heading = (track[-1] - track[0]) / (len(track) - 1) / scene.drone.dt  # its mean velocity over the horizon
+    obstacle_closing = -float(heading @ away)
+    agent_closing = -float(-scene.u_brake[row] / scene.params.brake_gain @ away)
+    if obstacle_closing <= max(agent_closing, SWEEP_SPEED):
+        return ("facing",)
+    return aside(scene, row, k, +1)
+
+
+def aside(scene: SafetyScene, row: int, k: int, which: int) -> tuple:
+    """Stepping aside from moving obstacle k: to the side of its way agent `row` is on now (which = +1), or,
+    while the obstacle is still more than a clearance away along its way, to the other side (-1)."""
+    track = scene.moving_tracks[:, k]
+    heading = track[-1] - track[0]
+    if float(np.hypot(*heading)) < 1e-9:
+        return ("facing",)
+    w = heading / float(np.hypot(*heading))
+    left = np.array([-w[1], w[0]])
+    offset = scene.base[row, 0] - track[0]
+    need = scene.moving_radii[k] + scene.radii[row] + scene.params.safety_gap
+    n = left if offset @ left >= 0 else -left
+    if which < 0:
+        if offset @ w < need + CROSS_AHEAD:
+            return ("facing",)
+        n = -n
+    return ("aside", (float(n[0]), float(n[1])))
+
+
+def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,
+          weight: float) -> np.ndarray | None:
+    """argmin |u - u_nominal|^2 + weight sum_f s_f^2 over u in the attitude-limit polygon meeting every hard row,
+    and every row of soft family f up to its slack s_f >= 0; None if the solver refuses. The polygon is grown, if it must be, to hold the braking input (within the speed limit it does)."""
+    normals, inner = input_polygon()
+    radius = max(a_max, float(np.hypot(*u_brake)) / inner)
+    nf = len(soft)
+    nv = 2 + nf
+    g = 2.0 * np.diag([1.0, 1.0] + [weight] * nf)
+    a0 = np.zeros(nv)
+    a0[:2] = 2.0 * u_nominal
+    c = [np.hstack([hard.a, np.zeros((len(hard.b), nf))]), np.hstack([-normals, np.zeros((len(normals), nf))])]
+    b = [hard.b - TOLERANCE, np.full(len(normals), -radius * inner)]
+    for f, family in enumerate(soft):
+        slack = np.zeros((len(family.b), nf))
+        slack[:, f] = 1.0
+        c.append(np.hstack([family.a, slack]))
+        b.append(family.b)
+    if nf:
+        c.append(np.hstack([np.zeros((nf, 2)), np.eye(nf)]))
+        b.append(np.zeros(nf))
+    try:
+        x = quadprog.solve_qp(g, a0, np.vstack(c).T, np.concatenate(b), 0)[0]
+    except ValueError:  # "constraints are inconsistent": only if the assumptions are broken and rounding bites
+        return None
+    return x[:2]
+
+
+def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict | None = None) -> tuple[np.ndarray, str]:
+    """The input agent `row` sends: u_nominal itself when it is admissible, else the nearest admissible input.
+    `modes` (the agent's own, kept from tick to tick) holds how it avoids each moving obstacle in its way; it is
+    updated. Returns (u, what happened): "free", "filtered", "yielding" (a moving obstacle's constraints could
+    not all be met: the least violation), "escaping" (a maneuver longer than one period keeps more clearance: its
+    first input) or "braking" (the solver refused: the backup itself)."""
+    d = scene.drone
+    ub = scene.u_brake[row]
+    hard = hard_constraints(scene, row)
+    kept = {} if modes is None else modes
+    families, chosen = moving_constraints(scene, row, kept)
+    if not families and not len(hard.b) and np.hypot(*u_nominal) <= d.a_max:
+        best, miss = u_nominal.copy(), 0.0
+    else:
+        best = solve(u_nominal, hard, families, ub, d.a_max, scene.params.moving_weight)
+        miss = _miss(families, best)
+        if best is not None and miss > MET:  # missed: another way round, if it meets all or halves the miss
+            for alternative in _alternatives(chosen, scene, row):
+                fam, trial = moving_constraints(scene, row, alternative)
+                sol = solve(u_nominal, hard, fam, ub, d.a_max, scene.params.moving_weight)
+                trial_miss = _miss(fam, sol)
+                if sol is not None and (trial_miss <= MET or trial_miss < SWITCH * miss):
+                    best, miss, chosen = sol, trial_miss, trial
+                    if miss <= MET:
+                        break
+    if modes is not None:
+        modes.clear()
+        modes.update(chosen)
+    if best is None:
+        return ub * min(1.0, d.a_max / max(float(np.hypot(*ub)), 1e-12)), "braking"
+    if miss > MET:  # the QP's answer leaves a moving obstacle too close: a longer maneuver may get out of its way
+        inputs, margins = escapes(scene, row, hard)
+        if len(margins) and margins.max() > escape_margin(scene, row, best) + ESCAPE_GAIN:
+            return inputs[int(np.argmax(margins))], "escaping"
+        return best, "yielding"
+    return best, ("free" if np.allclose(best, u_nominal, atol=1e-9) else "filtered")
+
+
+def _miss(families: list[Constraints], u: np.ndarray | None) -> float:
+    return np.inf if u is None else max((f.miss(u) for f in families), default=0.0)
+
+
+def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray, np.ndarray]:
+    """Maneuvers that take longer than one period to get out of moving obstacles' way, which the QP (one input,
+    then braking) cannot find: hold u for h periods, then brake, for u on a polar grid of the attitude limit and
+    h up to the horizon. Returns (inputs (C, 2), margins (C,)): for each maneuver whose first input meets every
+    hard row, the least surface clearance beyond `safety_gap` it keeps to every moving obstacle (as predicted),
+    static obstacle, wall and other agent (braking) over the horizon."""
+    p, d = scene.params, scene.drone
+    steps = len(scene.m) - 1
+    r, m = maneuver_rows(d.dt, d.alpha, p.brake_gain, steps, ESCAPE_HOLDS)
+    ang = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
+    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    u = np.vstack([f * d.a_max * unit for f in ESCAPE_TILTS])  # (U, 2)
+    ok = np.all(u @ hard.a.T >= hard.b - TOLERANCE, axis=1) if len(hard.b) else np.ones(len(u), bool)
+    u = u[ok]
+    if not len(u):
+        return np.zeros((0, 2)), np.zeros(0)
+    x0 = scene.axes[row]  # (3, 2)
+    free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
+    pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
+    radius = scene.radii[row] + p.safety_gap
+    margin = np.full(pos.shape[:2], np.inf)
+    if len(scene.moving_radii):
+        dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
+        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
+        margin = np.minimum(margin, gap.min(axis=(2, 3)))
+    if len(scene.static_radii):
+        dd = pos[:, :, :, None, :] - scene.static_centers
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
+    others = np.arange(len(scene.radii)) != row
+    if others.any():
+        dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
+    w, h = scene.arena
+    walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
+    margin = np.minimum(margin, walls.min(axis=(2, 3)))
+    best = margin.max(axis=0)  # for each input, its best hold
+    return u, best
+
+
+def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:
+    """The margin (as in `escapes`) of flying u for one period and braking: what the QP's answer keeps."""
+    p = scene.params
+    pos = scene.base[row, :-1] + scene.m[:-1, None] * (u - scene.u_brake[row])
+    radius = scene.radii[row] + p.safety_gap
+    if not len(scene.moving_radii):
+        return np.inf
+    dd = pos[:, None, :] - scene.moving_tracks
+    return float((np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius).min())
+
+
+def _alternatives(chosen: dict, scene: SafetyScene, row: int) -> list[dict]:
+    """Other ways round every threatening obstacle at once: those that close in (`classify`) aside on the
+    agent's side, or all of them on their other side; all faced. An obstacle the agent runs into is faced."""
+    index = {int(key): k for k, key in enumerate(scene.moving_index)}
+    sweeping = {key: classify(scene, row, index[key])[0] == "aside" for key in chosen}
+    near = {key: aside(scene, row, index[key], +1) if sweeping[key] else ("facing",) for key in chosen}
+    far = {key: aside(scene, row, index[key], -1) if sweeping[key] else ("facing",) for key in chosen}
+    facing = {key: ("facing",) for key in chosen}
+    out = []
+    for alt in (near, far, facing):
+        if alt != chosen and alt not in out:
+            out.append(alt)
+    return out
