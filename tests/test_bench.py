@@ -5,6 +5,7 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 
 from agent.orca import OrcaSwarm, circumscribed_polygon
@@ -108,27 +109,36 @@ def test_orca_and_mpc_fly_the_same_world_and_setpoints():
 def test_rows_average_over_captured_episodes_only():
     def summ(seed, captured, t, path, collisions=0):
         return dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", seed=seed,
-                    captured=captured, capture_time=t, path_length=path, collisions=collisions,
+                    captured=captured, capture_time=t, capture_time_first_entry=None if t is None else t - 1,
+                    path_length=path, collisions=collisions,
                     collision_kinds={"agent": collisions, "obstacle": 0, "wall": 0}, min_agent_separation=0.5 + seed,
-                    min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
+                    min_agent_clearance=0.1 + seed, min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
 
-    (row,) = bench_report.rows_from([summ(2, False, None, 50.0, 3), summ(0, True, 10.0, 20.0), summ(1, True, 12.0, 30.0)])
+    rows = [summ(2, False, None, 50.0, 3), summ(0, True, 10.0, 20.0), summ(1, True, 12.0, 30.0, 1)]
+    (row,) = bench_report.rows_from(rows)
     assert row["episodes"] == 3 and row["success_rate"] == round(2 / 3, 4)
+    assert row["clean_success_rate"] == round(1 / 3, 4)  # captured with no collision: seed 0 only
     assert row["capture_time_mean"] == 11.0 and row["capture_time_std"] == 1.0
+    assert row["capture_time_first_entry_mean"] == 10.0 and row["capture_time_first_entry_std"] == 1.0
+    assert row["min_agent_clearance"] == 0.1 and row["min_agent_clearance_p1"] == round(float(np.percentile([0.1, 1.1, 2.1], 1)), 4)
     assert row["path_length_mean"] == 25.0 and row["path_length_std"] == 5.0
-    assert row["collisions"] == 3 and row["episodes_with_collision"] == 1 and row["failed_seeds"] == "2"
+    assert row["collisions"] == 4 and row["episodes_with_collision"] == 2 and row["failed_seeds"] == "2"
     assert row["min_agent_separation"] == 0.5 and row["min_obstacle_clearance"] == 0.0
 
 
 def test_table_puts_the_papers_numbers_beside_ours():
-    rows = [dict(scenario="static", obstacles=50, method=m, episodes=4, success_rate=0.5, capture_time_mean=10.0,
-                 capture_time_std=1.0, path_length_mean=20.0, path_length_std=2.0, collisions=0, collisions_agent=0,
-                 collisions_obstacle=0, collisions_wall=0, min_gap=0.0) for m in ("mpc", "orca")]
+    rows = [dict(scenario="static", obstacles=50, method=m, episodes=4, success_rate=0.5, clean_success_rate=0.25,
+                 capture_time_mean=10.0, capture_time_std=1.0, capture_time_first_entry_mean=8.0,
+                 capture_time_first_entry_std=0.5, path_length_mean=20.0, path_length_std=2.0, collisions=0,
+                 collisions_agent=0, collisions_obstacle=0, collisions_wall=0, min_agent_clearance=0.05,
+                 min_agent_clearance_p1=0.06, min_obstacle_clearance=0.05, min_obstacle_clearance_p1=0.07, min_gap=0.0)
+            for m in ("mpc", "orca")]
     rows += [dict(r, scenario="moving") for r in rows]
     text = bench_report.table(rows)
     assert f"| ORCA success % (paper) | {paper.TABLE_I['orca'][50]} |" in text
     assert "| MPC time s (paper) | 17.8±5.4 |" in text and "| ORCA dist. m (paper) | 25.7±10.6 |" in text
-    assert "| MPC success % (ours) | 50 |" in text
+    assert "| MPC success % (ours) | 50 |" in text and "| MPC clean success % (ours) | 25 |" in text
+    assert "| MPC time s, first entry (ours) | 8.0±0.5 |" in text and "| MPC time s, all in the ring (ours) | 10.0±1.0 |" in text
 
 
 def test_interrupt_keeps_what_finished(monkeypatch, tmp_path, capsys):

@@ -9,15 +9,19 @@ import json
 import math
 import os
 
+import numpy as np
+
 from tools import paper
 
 METHODS = ("mpc", "orca")
 KINDS = ("static", "moving")
 ROW_FIELDS = (
-    "scenario", "obstacles", "method", "episodes", "success_rate", "capture_time_mean", "capture_time_std",
-    "path_length_mean", "path_length_std", "collisions", "min_agent_separation", "min_obstacle_clearance",
-    "collisions_agent", "collisions_obstacle", "collisions_wall", "episodes_with_collision", "failed_seeds",
-    "min_gap", "wall_time_mean", "cpu_time_mean",
+    "scenario", "obstacles", "method", "episodes", "success_rate", "clean_success_rate", "capture_time_mean",
+    "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std", "path_length_mean",
+    "path_length_std", "collisions", "collisions_agent", "collisions_obstacle", "collisions_wall",
+    "episodes_with_collision", "min_agent_separation", "min_agent_separation_p1", "min_agent_clearance",
+    "min_agent_clearance_p1", "min_obstacle_clearance", "min_obstacle_clearance_p1", "failed_seeds", "min_gap",
+    "wall_time_mean", "cpu_time_mean",
 )
 WALL_TIME_FIELDS = ("wall_time_mean", "cpu_time_mean")  # machine-dependent: the rest is deterministic
 
@@ -29,9 +33,12 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return round(mean, 4), round(math.sqrt(sum((v - mean) ** 2 for v in values) / len(values)), 4)
 
 
-def _worst(values) -> float | None:
+def _worst(values, percentile: float = 0.0) -> float | None:
+    """The smallest of the episodes' values, or their `percentile` (1: the 1st percentile)."""
     values = [v for v in values if v is not None]
-    return round(min(values), 4) if values else None
+    if not values:
+        return None
+    return round(float(np.percentile(values, percentile)) if percentile else min(values), 4)
 
 
 def rows_from(summaries: list[dict]) -> list[dict]:
@@ -46,15 +53,23 @@ def rows_from(summaries: list[dict]) -> list[dict]:
         group.sort(key=lambda s: (s["seed"] is None, s["seed"]))
         captured = [s for s in group if s["captured"]]
         t_mean, t_std = _mean_std([s["capture_time"] for s in captured])
+        f_mean, f_std = _mean_std([s["capture_time_first_entry"] for s in captured if s.get("capture_time_first_entry") is not None])
         p_mean, p_std = _mean_std([s["path_length"] for s in captured])
         gap = group[0]["min_gap"]
         rows.append(dict(
             scenario=scenario, obstacles=m, method=method, episodes=len(group),
             success_rate=round(len(captured) / len(group), 4),
-            capture_time_mean=t_mean, capture_time_std=t_std, path_length_mean=p_mean, path_length_std=p_std,
+            clean_success_rate=round(sum(1 for s in captured if s["collisions"] == 0) / len(group), 4),
+            capture_time_mean=t_mean, capture_time_std=t_std,
+            capture_time_first_entry_mean=f_mean, capture_time_first_entry_std=f_std,
+            path_length_mean=p_mean, path_length_std=p_std,
             collisions=sum(s["collisions"] for s in group),
-            min_agent_separation=_worst(s["min_agent_separation"] for s in group),
-            min_obstacle_clearance=_worst(s["min_obstacle_clearance"] for s in group),
+            min_agent_separation=_worst([s["min_agent_separation"] for s in group]),
+            min_agent_separation_p1=_worst([s["min_agent_separation"] for s in group], 1),
+            min_agent_clearance=_worst([s["min_agent_clearance"] for s in group]),
+            min_agent_clearance_p1=_worst([s["min_agent_clearance"] for s in group], 1),
+            min_obstacle_clearance=_worst([s["min_obstacle_clearance"] for s in group]),
+            min_obstacle_clearance_p1=_worst([s["min_obstacle_clearance"] for s in group], 1),
             collisions_agent=sum(s["collision_kinds"]["agent"] for s in group),
             collisions_obstacle=sum(s["collision_kinds"]["obstacle"] for s in group),
             collisions_wall=sum(s["collision_kinds"]["wall"] for s in group),
@@ -71,6 +86,10 @@ def rows_from(summaries: list[dict]) -> list[dict]:
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.0f}"
+
+
+def _pair(a, b) -> str:
+    return "-" if a is None else f"{a:.2f}, {b:.2f}"
 
 
 def _ms(mean, std) -> str:
@@ -93,20 +112,29 @@ def table(rows: list[dict]) -> str:
         def line(label, fn):
             lines.append(f"| {label} | " + " | ".join(fn(m) for m in counts) + " |")
 
+        def of(method, key, fmt):
+            return lambda m: fmt(cell[(m, method)], key) if (m, method) in cell else "-"
+
+        pct = lambda r, k: _pct(r[k])
+        ms = lambda r, k: _ms(r[k + "_mean"], r[k + "_std"])
         for method in methods:
-            line(f"{method.upper()} success % (ours)", lambda m: _pct(cell[(m, method)]["success_rate"]) if (m, method) in cell else "-")
+            line(f"{method.upper()} success % (ours)", of(method, "success_rate", pct))
             if kind == "static":
                 line(f"{method.upper()} success % (paper)", lambda m: str(paper.TABLE_I[method].get(m, "-")))
+            line(f"{method.upper()} clean success % (ours)", of(method, "clean_success_rate", pct))
         for method in methods:
-            line(f"{method.upper()} time s (ours)", lambda m: _ms(cell[(m, method)]["capture_time_mean"], cell[(m, method)]["capture_time_std"]) if (m, method) in cell else "-")
+            line(f"{method.upper()} time s, first entry (ours)", of(method, "capture_time_first_entry", ms))
             if kind == "moving":
                 line(f"{method.upper()} time s (paper)", lambda m: _ms(*paper.TABLE_II_TIME[method][m]) if m in paper.TABLE_II_TIME[method] else "-")
+            line(f"{method.upper()} time s, all in the ring (ours)", of(method, "capture_time", ms))
         for method in methods:
-            line(f"{method.upper()} dist. m (ours)", lambda m: _ms(cell[(m, method)]["path_length_mean"], cell[(m, method)]["path_length_std"]) if (m, method) in cell else "-")
+            line(f"{method.upper()} dist. m (ours)", of(method, "path_length", ms))
             if kind == "moving":
                 line(f"{method.upper()} dist. m (paper)", lambda m: _ms(*paper.TABLE_II_DIST[method][m]) if m in paper.TABLE_II_DIST[method] else "-")
         for method in methods:
-            line(f"{method.upper()} collisions a/o/w", lambda m: "{collisions_agent}/{collisions_obstacle}/{collisions_wall}".format(**cell[(m, method)]) if (m, method) in cell else "-")
+            line(f"{method.upper()} collisions a/o/w", of(method, None, lambda r, k: "{collisions_agent}/{collisions_obstacle}/{collisions_wall}".format(**r)))
+            line(f"{method.upper()} least agent / obstacle clearance m (min, 1st pct)", of(method, None, lambda r, k: "{} / {}".format(
+                _pair(r["min_agent_clearance"], r["min_agent_clearance_p1"]), _pair(r["min_obstacle_clearance"], r["min_obstacle_clearance_p1"]))))
         out.append("\n".join(lines))
     return "\n\n".join(out)
 
@@ -146,16 +174,19 @@ def plot_rows(rows: list[dict], folder: str) -> list[str]:
             xs = [r["obstacles"] for r in rs]
             c = colors[method]
             a1.plot(xs, [100 * r["success_rate"] for r in rs], "o-", color=c, label=f"{method.upper()} (ours)")
-            t = [(r["obstacles"], r["capture_time_mean"], r["capture_time_std"]) for r in rs if r["capture_time_mean"] is not None]
-            if t:
-                a2.errorbar([x for x, _, _ in t], [m for _, m, _ in t], yerr=[s for _, _, s in t], fmt="o-", color=c, capsize=3, label=f"{method.upper()} (ours)")
+            a1.plot(xs, [100 * r["clean_success_rate"] for r in rs], "s:", color=c, label=f"{method.upper()} clean (ours)")
+            for key, fmt, what in (("capture_time", "o-", "all in the ring"), ("capture_time_first_entry", "s:", "first entry")):
+                t = [(r["obstacles"], r[key + "_mean"], r[key + "_std"]) for r in rs if r[key + "_mean"] is not None]
+                if t:
+                    a2.errorbar([x for x, _, _ in t], [m for _, m, _ in t], yerr=[s for _, _, s in t], fmt=fmt, color=c,
+                                capsize=3, label=f"{method.upper()} {what} (ours)")
             if kind == "static":
                 px = sorted(paper.TABLE_I[method])
                 a1.plot(px, [paper.TABLE_I[method][x] for x in px], "x--", color=c, alpha=0.6, ms=9, label=f"{method.upper()} (paper)")
             else:
                 px = sorted(paper.TABLE_II_TIME[method])
                 a2.plot(px, [paper.TABLE_II_TIME[method][x][0] for x in px], "x--", color=c, alpha=0.6, ms=9, label=f"{method.upper()} (paper)")
-        a1.set(xlabel="obstacles", ylabel="success (%)", title=f"{kind}: captures within {30 if kind == 'static' else 60} s", ylim=(-2, 102))
+        a1.set(xlabel="obstacles", ylabel="success (%)", title=f"{kind}: captures (clean: no collision) within {30 if kind == 'static' else 60} s", ylim=(-2, 102))
         a2.set(xlabel="obstacles", ylabel="capture time (s), captured episodes", title=f"{kind}: mean capture time ± std")
         for a in (a1, a2):
             a.grid(alpha=0.3)

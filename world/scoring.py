@@ -2,7 +2,10 @@
 
 Capture needs no knowledge of the agents' angle assignment: an agent is "in the ring" when its radius is within
 eps_r of r_d and its angle within eps_phi of one of the N slots k 2 pi / N; the swarm has captured when every
-agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous).
+agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous). Two capture times:
+`capture_time`, ours, the first instant every agent is in the ring at once, and `capture_time_first_entry`, the
+paper's (Sec. II-B: T_i,c is "when agent i satisfies both bounds"), the largest over the agents of the first
+time each one was in the ring.
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
@@ -29,11 +32,13 @@ class Scorer:
         self.path_length: dict[int, float] = {}
         self._last_pos: dict[int, np.ndarray] = {}
         self._touching: set[tuple[str, int, int]] = set()
+        self._members: tuple[int, ...] = ()
         self.in_ring_now = False
 
     def update(self, w: WorldState) -> None:
         pos = w.agent_states[:, 0:2]
         ids = [int(a) for a in w.agent_ids]
+        self._members = tuple(ids)
         for i, a in enumerate(ids):
             if a in self._last_pos:
                 self.path_length[a] = self.path_length.get(a, 0.0) + float(np.linalg.norm(pos[i] - self._last_pos[a]))
@@ -78,9 +83,14 @@ class Scorer:
         def num(x: float) -> float | None:
             return None if not math.isfinite(x) else round(float(x), 6)
 
+        first_entry = None  # over the agents hunting at the end (one that left never holds it back)
+        if self._members and set(self._members) <= set(self.agent_capture_times):
+            first_entry = round(max(self.agent_capture_times[a] for a in self._members), 6)
         return {
             "captured": self.capture_time is not None,
             "capture_time": None if self.capture_time is None else round(self.capture_time, 6),
+            "capture_time_first_entry": first_entry,
+            "clean": self.capture_time is not None and self.collisions == 0,
             "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
             "path_length": round(sum(self.path_length.values()), 6),
             "agent_path_lengths": {str(a): round(v, 6) for a, v in sorted(self.path_length.items())},
