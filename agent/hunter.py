@@ -24,7 +24,7 @@ import numpy as np
 
 from agent import costgrid, planner
 from agent.avoidance import Surroundings, beta_input, surface_distances
-from agent.dynamics import acceleration_to_setpoint
+from agent.dynamics import acceleration_to_setpoint, obstacle_tracks
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_one
 from agent.lqr import tracking_gain
@@ -56,6 +56,7 @@ class Forecast:
     _cost: np.ndarray | None = field(default=None, repr=False)
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
     _safety: SafetyScene | None = field(default=None, repr=False)
+    _track: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
@@ -87,10 +88,14 @@ class Forecast:
         return self._predicted is not None
 
     def obstacle_track(self, layers: int) -> np.ndarray:
-        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ..., at constant velocity (Algorithm 1, step 1)."""
-        w = self.world
-        t = self.params.dt_plan * np.arange(layers)
-        return w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ... (Algorithm 1, step 1) as the world moves them:
+        at constant velocity, bouncing off the walls (the simulator's own rule, `dynamics.bounce`)."""
+        w, p = self.world, self.params
+        per = max(int(round(p.dt_plan / p.dt)), 1)
+        if self._track is None or len(self._track) < layers:
+            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena,
+                                          (layers - 1) * per, p.dt)[::per]
+        return self._track[:layers]
 
     def safety_scene(self) -> SafetyScene:
         """What the safety layer of every agent needs from this world state (computed once)."""
@@ -106,13 +111,17 @@ class Forecast:
 
     def cell_costs(self) -> np.ndarray:
         """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
-        within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state."""
+        within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state. Obstacles are
+        grown by what the grid cannot see: a path between cell centres passes up to half a cell diagonal from
+        the nearest centre, and an obstacle moves |v| dt_plan / 2 either side of a layer's instant."""
         if self._cost is None:
             p, w = self.params, self.world
             radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
             centers = self.obstacle_track(p.layers)
-            hard = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.hard_margin)
-            soft = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
+            radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
+            pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
+            hard = costgrid.occupancy(self.grid, centers, radii, pad + p.hard_margin)
+            soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
             self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
         return self._cost
 

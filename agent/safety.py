@@ -30,7 +30,8 @@ import quadprog
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
 
-POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
+POLYGON_SIDES = 16
+SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
 TOLERANCE = 1e-9
 MET = 1e-3  # m: a moving obstacle's clearance missed by less than this counts as met
 CROSS_AHEAD = 0.5  # m: an agent crosses an obstacle's way to its other side only with this much room ahead of it
@@ -116,6 +117,8 @@ class SafetyScene:
         axes = agent_states.reshape(-1, 3, 2)  # (N, [p, v, a], [x, y])
         self.axes = axes
         self.base = np.einsum("sj,njd->nsd", rows, axes)  # (N, steps + 1, 2)
+        fx, fu = discrete_model(drone.dt, drone.alpha)
+        self.v_next, self.g_v = np.einsum("j,njd->nd", fx[2, [0, 2, 4]], axes), fu[2, 0]  # next velocity at u = 0, and per unit u
         self.u_brake = -params.brake_gain * agent_states[:, 2:4]
         self.radii = agent_radii
         moving = np.hypot(obstacle_velocities[:, 0], obstacle_velocities[:, 1]) > 0 if len(obstacle_radii) else np.zeros(0, bool)
@@ -169,7 +172,7 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
     """Walls, static obstacles and the other agents, for agent `row`."""
     p, d = scene.params, scene.drone
     base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
-    reach = 2 * d.a_max
+    reach = d.a_max + float(np.hypot(*ub))  # the most any admissible input differs from braking
     out = Constraints.empty()
     if len(scene.static_radii):
         centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
@@ -180,6 +183,13 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
         theirs = scene.base[others]
         need = (scene.radii[others] + r + p.safety_gap)[:, None]
         out = out + _outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach)
+    normals, inner = input_polygon()  # the speed envelope: braking never needs more than the attitude limit
+    speed_room = SPEED_CAP * inner - normals @ scene.v_next[row]
+    binds = speed_room < scene.g_v * d.a_max
+    if binds.any():  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP (and never asking more than braking)
+        rows = -normals[binds]
+        rhs = -speed_room[binds] / scene.g_v
+        out = out + Constraints(rows, np.minimum(rhs, rows @ ub))
     w, h = scene.arena
     lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
     for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
