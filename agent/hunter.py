@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agent import costgrid, planner
+from agent import costgrid, formation, planner
 from agent.avoidance import Surroundings, beta_input, surface_distances
 from agent.dynamics import acceleration_to_setpoint, obstacle_tracks
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
@@ -48,7 +48,8 @@ class Forecast:
 
     world: WorldState
     params: Params
-    phi_d: np.ndarray  # (N,) desired angle of each agent row
+    phi_base: np.ndarray  # (N,) each agent row's slot angle from the assignment
+    phi_d: np.ndarray  # (N,) desired angle of each agent row: phi_base, turned with the ring (`ring_turn`)
     law: EncirclementLaw  # at the control period
     law_pred: EncirclementLaw  # at the prediction (layer) period
     _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
@@ -59,11 +60,16 @@ class Forecast:
     _track: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
-    def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
+    def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
         n, drone = len(world.agent_ids), params.drone
         law = EncirclementLaw.build(n, params.weights, drone)
         law_pred = EncirclementLaw.build(n, params.weights, replace(drone, dt=params.dt_plan))
-        return Forecast(world, params, phi_d, law, law_pred)
+        fc = Forecast(world, params, phi_base, phi_base, law, law_pred)
+        if params.ring_turn:
+            radius = float(world.agent_radii.max()) if n else 0.2
+            tracks = fc.obstacle_steps(int(round(formation.LOOK_AHEAD / params.dt)))
+            fc.phi_d = phi_base + formation.rotation(world, phi_base, radius + params.ring_clearance, params.dt, tracks)
+        return fc
 
     def predicted(self, layers: int) -> np.ndarray:
         """Predicted positions (layers, N, 2) at t = 0, dt_plan, ...
@@ -87,22 +93,29 @@ class Forecast:
     def has_prediction(self) -> bool:
         return self._predicted is not None
 
-    def obstacle_track(self, layers: int) -> np.ndarray:
-        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ... (Algorithm 1, step 1) as the world moves them:
-        at constant velocity, bouncing off the walls (the simulator's own rule, `dynamics.bounce`)."""
+    def obstacle_steps(self, steps: int) -> np.ndarray:
+        """Obstacle centres (steps + 1, M, 2) every control period from now, as the world moves them: at constant
+        velocity, bouncing off the walls (the simulator's own rule, `dynamics.bounce`). Computed once per world
+        state for the longest horizon asked; the planner, the interaction test and the safety layer share it."""
         w, p = self.world, self.params
-        per = max(int(round(p.dt_plan / p.dt)), 1)
-        if self._track is None or len(self._track) < layers:
-            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena,
-                                          (layers - 1) * per, p.dt)[::per]
-        return self._track[:layers]
+        if self._track is None or len(self._track) < steps + 1:
+            steps = max(steps, int(round(p.exit_window / p.dt)))
+            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena, steps, p.dt)
+        return self._track[: steps + 1]
+
+    def obstacle_track(self, layers: int) -> np.ndarray:
+        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ... (Algorithm 1, step 1), from `obstacle_steps`."""
+        per = max(int(round(self.params.dt_plan / self.params.dt)), 1)
+        return self.obstacle_steps((layers - 1) * per)[::per]
 
     def safety_scene(self) -> SafetyScene:
         """What the safety layer of every agent needs from this world state (computed once)."""
         if self._safety is None:
             w = self.world
+            p = self.params
+            steps = max(int(round(p.safety.safety_horizon / p.dt)), 1)
             self._safety = SafetyScene(w.agent_states, w.agent_radii, w.obstacle_positions, w.obstacle_velocities,
-                                       w.obstacle_radii, w.arena, self.params.safety, self.params.drone)
+                                       w.obstacle_radii, w.arena, p.safety, p.drone, self.obstacle_steps(steps))
         return self._safety
 
     @property
@@ -182,10 +195,10 @@ class ForecastCache:
     def __init__(self) -> None:
         self._value: Forecast | None = None
 
-    def get(self, world: WorldState, phi_d: np.ndarray, params: Params) -> Forecast:
+    def get(self, world: WorldState, phi_base: np.ndarray, params: Params) -> Forecast:
         v = self._value
-        if v is None or v.world is not world or v.params is not params or not np.array_equal(v.phi_d, phi_d):
-            self._value = Forecast.build(world, phi_d, params)
+        if v is None or v.world is not world or v.params is not params or not np.array_equal(v.phi_base, phi_base):
+            self._value = Forecast.build(world, phi_base, params)
         return self._value
 
 

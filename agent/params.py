@@ -34,7 +34,7 @@ class Params:
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
     hard_margin: float = 0.05  # m, beyond the agent radius: cells closer to an obstacle are blocked in the grid
-    cover_grid: bool = True  # obstacles also grown by half a cell diagonal in the grid (what a path between centres misses)
+    cover_grid: bool = False  # obstacles also grown by half a cell diagonal in the grid (closes narrow gaps: docs/gains.md)
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
@@ -45,6 +45,8 @@ class Params:
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)
     safety_layer: bool = True  # the safety layer (agent/safety.py, docs/safety.md) has the last word on every input
+    ring_turn: bool = False  # the formation may turn to where moving obstacles leave its slots free (agent/formation.py)
+    ring_clearance: float = 0.15  # m beyond the agent radius a turning ring keeps its slots from obstacles
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
     def __post_init__(self) -> None:

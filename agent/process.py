@@ -3,7 +3,7 @@
 
 Safety rules: no world state for `stale_after` seconds (world dead or frozen), or a state marked stale: the
 setpoint is a hover (zero roll and pitch), repeated at the control rate. No coordinator (its liveliness token
-is gone, or it stops answering): no planning, encirclement with the beta term and the brake filter only, until
+is gone, or it stops answering): no planning, encirclement with the beta term and the safety layer only, until
 a coordinator is back.
 """
 
@@ -29,7 +29,7 @@ from world.wire import MessageError
 
 log = logging.getLogger("hunt")
 SLOW_TURN = 0.05  # s: a planner's turn that took longer than this is a sign of a slow link or coordinator
-PLANNING_BACKOFF = 1.0  # s of encircling (beta + brake filter) after a failed or slow turn
+PLANNING_BACKOFF = 1.0  # s of encircling (beta + the safety layer) after a failed or slow turn
 COORDINATOR_WAIT = 30.0  # s a lockstep agent waits to see the coordinator before it announces itself
 
 
@@ -197,7 +197,7 @@ class AgentProcess(Shell):
         self.table.begin(world.tick, tuple(int(a) for a in world.agent_ids))
         action = self.hunter.act(world, self.hunter.prepare(world, planning=planning), self.table if planning else NoTable())
         if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
-            # The table came too late to be useful: no planning for a while (beta and the brake filter guard);
+            # The table came too late to be useful: no planning for a while (beta and the safety layer guard);
             # this tick's input is the encirclement law's, not a stop.
             self.no_planning_until = time.monotonic() + PLANNING_BACKOFF
             if self.table.failed:

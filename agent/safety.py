@@ -110,7 +110,8 @@ class SafetyScene:
 
     def __init__(self, agent_states: np.ndarray, agent_radii: np.ndarray, obstacle_positions: np.ndarray,
                  obstacle_velocities: np.ndarray, obstacle_radii: np.ndarray, arena: tuple[float, float],
-                 params: SafetyParams, drone: Drone) -> None:
+                 params: SafetyParams, drone: Drone, tracks: np.ndarray | None = None) -> None:
+        """`tracks` (steps + 1, M, 2): every obstacle's predicted centres each period from now, if already known."""
         self.params, self.drone, self.arena = params, drone, arena
         steps = max(int(round(params.safety_horizon / drone.dt)), 1)
         rows, self.m = braking_rows(drone.dt, drone.alpha, params.brake_gain, steps)
@@ -125,8 +126,9 @@ class SafetyScene:
         self.static_centers, self.static_radii = obstacle_positions[~moving], obstacle_radii[~moving]
         self.moving_radii = obstacle_radii[moving]
         self.moving_index = np.flatnonzero(moving)  # each moving obstacle's index in the world state
-        self.moving_tracks = obstacle_tracks(obstacle_positions[moving], obstacle_velocities[moving], self.moving_radii,
-                                             arena, steps, drone.dt)[1:]  # (steps, Mm, 2) at the samples' times
+        if tracks is None:
+            tracks = obstacle_tracks(obstacle_positions, obstacle_velocities, obstacle_radii, arena, steps, drone.dt)
+        self.moving_tracks = tracks[1 : steps + 1, moving]  # (steps, Mm, 2) at the samples' times
 
 
 @dataclass

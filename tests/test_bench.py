@@ -129,7 +129,8 @@ def test_rows_average_over_captured_episodes_only():
 def test_table_puts_the_papers_numbers_beside_ours():
     rows = [dict(scenario="static", obstacles=50, method=m, episodes=4, success_rate=0.5, clean_success_rate=0.25,
                  capture_time_mean=10.0, capture_time_std=1.0, capture_time_first_entry_mean=8.0,
-                 capture_time_first_entry_std=0.5, path_length_mean=20.0, path_length_std=2.0, collisions=0,
+                 capture_time_first_entry_std=0.5, success_rate_turning=0.75, clean_success_rate_turning=0.5,
+                 capture_time_turning_mean=9.0, capture_time_turning_std=1.5, path_length_mean=20.0, path_length_std=2.0, collisions=0,
                  collisions_agent=0, collisions_obstacle=0, collisions_wall=0, min_agent_clearance=0.05,
                  min_agent_clearance_p1=0.06, min_obstacle_clearance=0.05, min_obstacle_clearance_p1=0.07, min_gap=0.0)
             for m in ("mpc", "orca")]
@@ -139,6 +140,7 @@ def test_table_puts_the_papers_numbers_beside_ours():
     assert "| MPC time s (paper) | 17.8±5.4 |" in text and "| ORCA dist. m (paper) | 25.7±10.6 |" in text
     assert "| MPC success % (ours) | 50 |" in text and "| MPC clean success % (ours) | 25 |" in text
     assert "| MPC time s, first entry (ours) | 8.0±0.5 |" in text and "| MPC time s, all in the ring (ours) | 10.0±1.0 |" in text
+    assert "| MPC success % / clean %, a turned ring counts | 75 / 50 |" in text and "| MPC time s, all in a turned ring | 9.0±1.5 |" in text
 
 
 def test_interrupt_keeps_what_finished(monkeypatch, tmp_path, capsys):

@@ -107,10 +107,15 @@ def test_a_dense_arena_captures_without_collision():
     assert s["captured"] and s["collisions"] == 0, s
 
 
-def test_the_papers_variant_still_hunts():
+PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False)
+
+
+@pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
+def test_the_papers_variant_still_hunts(kind, m, seed):
     # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer
-    s = run("static", 10, 0, connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False)
+    s = run(kind, m, seed, **PAPER)
     assert s["captured"], s
+    assert s["mode_share"].get("beta", 0) < 0.2
 
 
 @pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "safety_layer=maybe", "plan_goal=center"])

@@ -17,7 +17,8 @@ METHODS = ("mpc", "orca")
 KINDS = ("static", "moving")
 ROW_FIELDS = (
     "scenario", "obstacles", "method", "episodes", "success_rate", "clean_success_rate", "capture_time_mean",
-    "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std", "path_length_mean",
+    "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std", "success_rate_turning",
+    "clean_success_rate_turning", "capture_time_turning_mean", "capture_time_turning_std", "path_length_mean",
     "path_length_std", "collisions", "collisions_agent", "collisions_obstacle", "collisions_wall",
     "episodes_with_collision", "min_agent_separation", "min_agent_separation_p1", "min_agent_clearance",
     "min_agent_clearance_p1", "min_obstacle_clearance", "min_obstacle_clearance_p1", "failed_seeds", "min_gap",
@@ -54,6 +55,8 @@ def rows_from(summaries: list[dict]) -> list[dict]:
         captured = [s for s in group if s["captured"]]
         t_mean, t_std = _mean_std([s["capture_time"] for s in captured])
         f_mean, f_std = _mean_std([s["capture_time_first_entry"] for s in captured if s.get("capture_time_first_entry") is not None])
+        turned = [s for s in group if s.get("captured_turning")]
+        r_mean, r_std = _mean_std([s["capture_time_turning"] for s in turned])
         p_mean, p_std = _mean_std([s["path_length"] for s in captured])
         gap = group[0]["min_gap"]
         rows.append(dict(
@@ -62,6 +65,9 @@ def rows_from(summaries: list[dict]) -> list[dict]:
             clean_success_rate=round(sum(1 for s in captured if s["collisions"] == 0) / len(group), 4),
             capture_time_mean=t_mean, capture_time_std=t_std,
             capture_time_first_entry_mean=f_mean, capture_time_first_entry_std=f_std,
+            success_rate_turning=round(len(turned) / len(group), 4),
+            clean_success_rate_turning=round(sum(1 for s in turned if s["collisions"] == 0) / len(group), 4),
+            capture_time_turning_mean=r_mean, capture_time_turning_std=r_std,
             path_length_mean=p_mean, path_length_std=p_std,
             collisions=sum(s["collisions"] for s in group),
             min_agent_separation=_worst([s["min_agent_separation"] for s in group]),
@@ -127,6 +133,9 @@ def table(rows: list[dict]) -> str:
             if kind == "moving":
                 line(f"{method.upper()} time s (paper)", lambda m: _ms(*paper.TABLE_II_TIME[method][m]) if m in paper.TABLE_II_TIME[method] else "-")
             line(f"{method.upper()} time s, all in the ring (ours)", of(method, "capture_time", ms))
+        for method in methods:
+            line(f"{method.upper()} success % / clean %, a turned ring counts", of(method, None, lambda r, k: f"{_pct(r['success_rate_turning'])} / {_pct(r['clean_success_rate_turning'])}"))
+            line(f"{method.upper()} time s, all in a turned ring", of(method, "capture_time_turning", ms))
         for method in methods:
             line(f"{method.upper()} dist. m (ours)", of(method, "path_length", ms))
             if kind == "moving":

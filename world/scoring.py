@@ -5,7 +5,9 @@ eps_r of r_d and its angle within eps_phi of one of the N slots k 2 pi / N; the 
 agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous). Two capture times:
 `capture_time`, ours, the first instant every agent is in the ring at once, and `capture_time_first_entry`, the
 paper's (Sec. II-B: T_i,c is "when agent i satisfies both bounds"), the largest over the agents of the first
-time each one was in the ring.
+time each one was in the ring. A formation that may turn (our extension, `ring_turn`) is scored both ways:
+`capture_time` with the slots at k 2 pi / N as eq. 9 has them, `capture_time_turning` with the slots at
+theta + k 2 pi / N for any one theta (`turned_ring_membership`).
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
@@ -22,6 +24,7 @@ from world.messages import WorldState
 class Scorer:
     def __init__(self) -> None:
         self.capture_time: float | None = None
+        self.capture_time_turning: float | None = None
         self.agent_capture_times: dict[int, float] = {}
         self.collisions = 0
         self.collision_log: list[tuple[float, str, int, int]] = []
@@ -78,6 +81,8 @@ class Scorer:
         self.in_ring_now = bool(n) and bool(ok.all())
         if self.in_ring_now and self.capture_time is None:
             self.capture_time = w.time
+        if self.capture_time_turning is None and (self.in_ring_now or turned_ring_membership(w)):
+            self.capture_time_turning = w.time
 
     def summary(self) -> dict:
         def num(x: float) -> float | None:
@@ -90,6 +95,8 @@ class Scorer:
             "captured": self.capture_time is not None,
             "capture_time": None if self.capture_time is None else round(self.capture_time, 6),
             "capture_time_first_entry": first_entry,
+            "captured_turning": self.capture_time_turning is not None,
+            "capture_time_turning": None if self.capture_time_turning is None else round(self.capture_time_turning, 6),
             "clean": self.capture_time is not None and self.collisions == 0,
             "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
             "path_length": round(sum(self.path_length.values()), 6),
@@ -118,3 +125,21 @@ def ring_membership(w: WorldState) -> np.ndarray:
     slot %= n
     counts = np.bincount(slot[ok], minlength=n)
     return ok & (counts[slot] == 1)
+
+
+def turned_ring_membership(w: WorldState) -> bool:
+    """Every agent within eps_r of the ring and within eps_phi of a distinct slot theta + k 2 pi / N, for one
+    theta: the capture criterion of a formation that may turn."""
+    n = len(w.agent_ids)
+    if n == 0:
+        return False
+    d = w.agent_states[:, 0:2] - w.target_position
+    if np.any(np.abs(np.hypot(d[:, 0], d[:, 1]) - w.ring.radius) > w.ring.eps_r):
+        return False
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    spacing = 2 * math.pi / n
+    for theta in phi + w.ring.eps_phi * (1 - 1e-9):  # if the arcs of allowed theta meet, one's right end is in all
+        k = np.round((phi - theta) / spacing)
+        if np.all(np.abs(phi - theta - k * spacing) <= w.ring.eps_phi) and len(set((k % n).astype(int))) == n:
+            return True
+    return False

@@ -1,0 +1,58 @@
+"""A ring that may turn (agent/formation.py) and its capture criterion (world/scoring.py), scored beside eq. 9's."""
+
+import math
+
+import numpy as np
+
+from agent import formation
+from agent.encircle import slot_angles
+from world.messages import Ring, WorldState
+from world.scoring import ring_membership, turned_ring_membership
+
+TARGET = np.array([7.5, 7.5])
+
+
+def world(angles, radius=1.0, obstacles=np.zeros((0, 2)), radii=np.zeros(0), velocities=None):
+    states = np.zeros((len(angles), 6))
+    states[:, 0:2] = TARGET + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), TARGET, np.zeros(2), np.zeros(2),
+                      obstacles, np.zeros_like(obstacles) if velocities is None else velocities, radii,
+                      np.arange(len(angles)), states, np.full(len(angles), 0.2))
+
+
+def test_a_turned_ring_counts_only_in_the_turned_criterion():
+    slots = slot_angles(5)
+    assert ring_membership(world(slots)).all() and turned_ring_membership(world(slots))
+    turned = world(slots + 0.4)  # the whole ring 23 deg round: not eq. 9's slots, but a ring
+    assert not ring_membership(turned).any() and turned_ring_membership(turned)
+    bent = slots + 0.4
+    bent[2] += math.radians(32)  # one agent more than 2 eps_phi out of the turned formation
+    assert not turned_ring_membership(world(bent))
+    doubled = slots.copy()
+    doubled[1] = doubled[0] + 0.05  # two agents in one slot
+    assert not turned_ring_membership(world(doubled))
+    assert not turned_ring_membership(world(slots + 0.4, radius=1.2))  # off the ring radially
+
+
+def test_the_formation_holds_where_it_is_when_nothing_is_in_the_way():
+    base = slot_angles(5)
+    assert abs(formation.rotation(world(base + 0.2), base, 0.35, 0.1) - 0.2) < 1e-9
+    assert formation.rotation(world(base + 0.2, radius=6.0), base, 0.35, 0.1) == 0.0  # nobody near the ring yet
+
+
+def test_the_formation_turns_off_an_obstacle_on_a_slot_and_every_agent_agrees():
+    base = slot_angles(5)
+    w = world(base, obstacles=TARGET[None] + np.array([[1.0, 0.0]]), radii=np.array([0.3]))  # on slot 0
+    rot = formation.rotation(w, base, 0.25, 0.1)
+    slot0 = TARGET + np.array([math.cos(rot), math.sin(rot)])
+    assert np.hypot(*(slot0 - w.obstacle_positions[0])) - 0.3 >= 0.25 - 0.02  # slot 0 cleared (to the 2 deg grid)
+    assert abs(rot) <= math.pi / 5 + 1e-9  # by at most half a spacing
+    assert formation.rotation(w, base, 0.25, 0.1) == rot  # a pure function of the world state
+
+
+def test_the_formation_looks_ahead_at_a_moving_obstacle():
+    base = slot_angles(5)
+    coming = world(base, obstacles=TARGET[None] + np.array([[2.5, 0.0]]), radii=np.array([0.4]), velocities=np.array([[-0.5, 0.0]]))
+    assert formation.rotation(coming, base, 0.35, 0.1) != 0.0  # it reaches slot 0 within the look-ahead
+    leaving = world(base, obstacles=TARGET[None] + np.array([[2.5, 0.0]]), radii=np.array([0.4]), velocities=np.array([[0.5, 0.0]]))
+    assert formation.rotation(leaving, base, 0.35, 0.1) == 0.0
