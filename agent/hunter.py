@@ -99,8 +99,8 @@ class Forecast:
         state for the longest horizon asked; the planner, the interaction test and the safety layer share it."""
         w, p = self.world, self.params
         if self._track is None or len(self._track) < steps + 1:
-            steps = max(steps, int(round(p.exit_window / p.dt)))
-            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena, steps, p.dt)
+            longest = max(steps, int(round(p.exit_window / p.dt)))
+            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena, longest, p.dt)
         return self._track[: steps + 1]
 
     def obstacle_track(self, layers: int) -> np.ndarray:

@@ -162,3 +162,22 @@ def test_the_chosen_input_keeps_its_braking_trajectory_clear():
             gap = np.linalg.norm(centers - y[0:2], axis=1) - radii - R
             assert gap.min() >= PARAMS.safety_gap - 1e-6
             y = step(y, -PARAMS.brake_gain * y[2:4])
+
+
+def test_the_prediction_moves_obstacles_as_the_simulator_does_whatever_is_asked_first():
+    from agent.hunter import Forecast
+    from agent.params import Params
+    from world.generator import generate
+    from world.sim import Simulator
+
+    sim = Simulator(generate("moving", 30, 5, 1))
+    world = sim.state()
+    for first in (16, 41, 3):  # the planner's layers, the exit window's, a short one: each asked first once
+        fc = Forecast.build(world, np.zeros(5), Params())
+        assert fc.obstacle_track(first).shape[0] == first
+        assert fc.obstacle_track(16).shape == (16, 30, 2) and fc.obstacle_steps(30).shape == (31, 30, 2)
+    actual = []
+    for _ in range(80):  # 8 s: several obstacles bounce off a wall
+        actual.append(sim.obstacle_positions.copy())
+        sim.step({})
+    np.testing.assert_array_equal(fc.obstacle_steps(79), np.array(actual))
