@@ -2,13 +2,14 @@
 guarantees, and under which assumptions, is written in docs/safety.md; tests/test_safety.py pins each claim.
 
 The backup is braking: u_b(x) = -k v (k = `brake_gain`), velocity damping through the attitude lag. It is
-linear, it never asks for more than the attitude limit from any state the speed limit leaves, and it brings
-the drone to rest. An input u is admissible when, after flying u for one control period and braking with u_b
+linear, it never asks for more than the attitude limit from any speed the layer allows (`SPEED_CAP`), and it
+brings the drone to rest. An input u is admissible when, after flying u for one control period and braking with u_b
 from then on, the drone stays `safety_gap` clear of
   - every wall and every static obstacle, until it is at rest (then forever),
   - every other agent that brakes the same way (each agent takes its `pair_share` of what a pair needs),
 and (soft: when nothing admissible meets them, as little violation as possible) stays clear of every moving
-obstacle, predicted at constant velocity bouncing off the walls, over `safety_horizon` seconds.
+obstacle, predicted at constant velocity bouncing off the walls, over `safety_horizon` seconds; where the QP's
+one input cannot get out of a moving obstacle's way, longer escape maneuvers are searched (`escapes`).
 
 The drone model is linear and so is the backup, so the braking trajectory is affine in u: position at sample s
 is B_s + m_s (u - u_b) with B_s the trajectory of braking from now (u = u_b). "Outside a circle" is replaced by
@@ -30,8 +31,8 @@ import quadprog
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
 
-POLYGON_SIDES = 16
-SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
+POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
+SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit
 TOLERANCE = 1e-9
 MET = 1e-3  # m: a moving obstacle's clearance missed by less than this counts as met
 CROSS_AHEAD = 0.5  # m: an agent crosses an obstacle's way to its other side only with this much room ahead of it
