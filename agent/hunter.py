@@ -22,15 +22,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agent import costgrid, planner
-from agent.avoidance import Surroundings, beta_input, brake_filter, surface_distances
-from agent.dynamics import acceleration_to_setpoint
+from agent import costgrid, formation, planner
+from agent.avoidance import Surroundings, beta_input, surface_distances
+from agent.dynamics import acceleration_to_setpoint, obstacle_tracks
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_one
 from agent.lqr import tracking_gain
 from agent.messages import Setpoint
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, PLAN_CLASS, SlotTable
+from agent.safety import SafetyScene, safe_input
 from agent.tracking import spline_reference, tracking_input
 from coordinator.table import derived_claims
 from world.messages import WorldState
@@ -47,20 +48,28 @@ class Forecast:
 
     world: WorldState
     params: Params
-    phi_d: np.ndarray  # (N,) desired angle of each agent row
+    phi_base: np.ndarray  # (N,) each agent row's slot angle from the assignment
+    phi_d: np.ndarray  # (N,) desired angle of each agent row: phi_base, turned with the ring (`ring_turn`)
     law: EncirclementLaw  # at the control period
     law_pred: EncirclementLaw  # at the prediction (layer) period
     _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
     _pred_state: np.ndarray | None = field(default=None, repr=False)
     _cost: np.ndarray | None = field(default=None, repr=False)
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
+    _safety: SafetyScene | None = field(default=None, repr=False)
+    _track: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
-    def build(world: WorldState, phi_d: np.ndarray, params: Params) -> "Forecast":
+    def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
         n, drone = len(world.agent_ids), params.drone
         law = EncirclementLaw.build(n, params.weights, drone)
         law_pred = EncirclementLaw.build(n, params.weights, replace(drone, dt=params.dt_plan))
-        return Forecast(world, params, phi_d, law, law_pred)
+        fc = Forecast(world, params, phi_base, phi_base, law, law_pred)
+        if params.ring_turn:
+            radius = float(world.agent_radii.max()) if n else 0.2
+            tracks = fc.obstacle_steps(int(round(formation.LOOK_AHEAD / params.dt)))
+            fc.phi_d = phi_base + formation.rotation(world, phi_base, radius + params.ring_clearance, params.dt, tracks)
+        return fc
 
     def predicted(self, layers: int) -> np.ndarray:
         """Predicted positions (layers, N, 2) at t = 0, dt_plan, ...
@@ -84,11 +93,30 @@ class Forecast:
     def has_prediction(self) -> bool:
         return self._predicted is not None
 
+    def obstacle_steps(self, steps: int) -> np.ndarray:
+        """Obstacle centres (steps + 1, M, 2) every control period from now, as the world moves them: at constant
+        velocity, bouncing off the walls (the simulator's own rule, `dynamics.bounce`). Computed once per world
+        state for the longest horizon asked; the planner, the interaction test and the safety layer share it."""
+        w, p = self.world, self.params
+        if self._track is None or len(self._track) < steps + 1:
+            longest = max(steps, int(round(p.exit_window / p.dt)))
+            self._track = obstacle_tracks(w.obstacle_positions, w.obstacle_velocities, w.obstacle_radii, w.arena, longest, p.dt)
+        return self._track[: steps + 1]
+
     def obstacle_track(self, layers: int) -> np.ndarray:
-        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ..., at constant velocity (Algorithm 1, step 1)."""
-        w = self.world
-        t = self.params.dt_plan * np.arange(layers)
-        return w.obstacle_positions[None] + t[:, None, None] * w.obstacle_velocities[None]
+        """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ... (Algorithm 1, step 1), from `obstacle_steps`."""
+        per = max(int(round(self.params.dt_plan / self.params.dt)), 1)
+        return self.obstacle_steps((layers - 1) * per)[::per]
+
+    def safety_scene(self) -> SafetyScene:
+        """What the safety layer of every agent needs from this world state (computed once)."""
+        if self._safety is None:
+            w = self.world
+            p = self.params
+            steps = max(int(round(p.safety.safety_horizon / p.dt)), 1)
+            self._safety = SafetyScene(w.agent_states, w.agent_radii, w.obstacle_positions, w.obstacle_velocities,
+                                       w.obstacle_radii, w.arena, p.safety, p.drone, self.obstacle_steps(steps))
+        return self._safety
 
     @property
     def grid(self) -> costgrid.Grid:
@@ -96,13 +124,17 @@ class Forecast:
 
     def cell_costs(self) -> np.ndarray:
         """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
-        within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state."""
+        within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state. Obstacles are
+        grown by what the grid cannot see: a path between cell centres passes up to half a cell diagonal from
+        the nearest centre, and an obstacle moves |v| dt_plan / 2 either side of a layer's instant."""
         if self._cost is None:
             p, w = self.params, self.world
             radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
             centers = self.obstacle_track(p.layers)
-            hard = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.hard_margin)
-            soft = costgrid.occupancy(self.grid, centers, w.obstacle_radii, radius + p.plan_margin)
+            radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
+            pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
+            hard = costgrid.occupancy(self.grid, centers, radii, pad + p.hard_margin)
+            soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
             self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
         return self._cost
 
@@ -163,10 +195,10 @@ class ForecastCache:
     def __init__(self) -> None:
         self._value: Forecast | None = None
 
-    def get(self, world: WorldState, phi_d: np.ndarray, params: Params) -> Forecast:
+    def get(self, world: WorldState, phi_base: np.ndarray, params: Params) -> Forecast:
         v = self._value
-        if v is None or v.world is not world or v.params is not params or not np.array_equal(v.phi_d, phi_d):
-            self._value = Forecast.build(world, phi_d, params)
+        if v is None or v.world is not world or v.params is not params or not np.array_equal(v.phi_base, phi_base):
+            self._value = Forecast.build(world, phi_base, params)
         return self._value
 
 
@@ -198,6 +230,7 @@ class Hunter:
         self._members: tuple[int, ...] | None = None
         self._phi_d: np.ndarray | None = None
         self._planning = False  # planned last tick: leaving the planner needs a clear exit_window
+        self._avoiding: dict[int, tuple] = {}  # how the safety layer avoids each moving obstacle in its way
 
     def assignment(self, world: WorldState) -> np.ndarray:
         """Desired angle of every agent row, by the Hungarian algorithm on the positions at the tick the current
@@ -213,7 +246,7 @@ class Hunter:
 
     def prepare(self, world: WorldState, planning: bool = True) -> Intent:
         """Steps 1-10 for this agent. `planning=False` (no reservation table reachable): encircle with beta and
-        the brake filter only."""
+        the safety layer only."""
         row = world.index_of(self.agent_id)
         if world.stale:
             return Intent("hover", (ENCIRCLE_CLASS, self.agent_id), np.zeros(2), None, row)
@@ -227,7 +260,7 @@ class Hunter:
             np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]]),
             np.concatenate([world.obstacle_radii, world.agent_radii[others]]),
             np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]]),
-            world.arena, is_agent, np.where(is_agent, p.brake_share, 1.0),
+            world.arena, is_agent,
         )
         u_beta, active = beta_input(state[0:2], state[2:4], near, p.beta, p.a_max if p.beta_closing else 0.0, p.alpha)
         if active and p.beta_mode == "replace":
@@ -243,13 +276,13 @@ class Hunter:
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
         """Steps 11-16 for this agent: a planner plans in its turn and tracks its path; then the beta term, the
-        brake filter, the setpoint; the agent's part of the round ends (`table.done`)."""
+        safety layer, the setpoint; the agent's part of the round ends (`table.done`)."""
         mode, u, p = intent.mode, intent.u, self.params
         state = world.agent_states[intent.row]
         path = None
         if mode == "plan":
             path = self._plan(world, intent, table)
-            if path is None:  # walled in for now: brake and hold position; beta still guards
+            if path is None:  # walled in for now: brake and hold position; beta and the safety layer still guard
                 mode, u = "hover", self.hold(state)
             else:
                 ref, jerk = spline_reference(path, p.dt_plan, 0.0)
@@ -258,8 +291,8 @@ class Hunter:
         if intent.u_beta is not None:
             u = limit_one(u + intent.u_beta, state, p.drone)
             mode = "beta"
-        if p.brake and intent.near is not None:
-            u, _ = brake_filter(u, state, intent.near, p.drone, p.brake_gap)
+        if p.safety_layer and intent.forecast is not None:
+            u, _ = safe_input(u, intent.forecast.safety_scene(), intent.row, self._avoiding)
         roll, pitch, _ = acceleration_to_setpoint(u, 0.0, p.max_tilt_deg)
         setpoint = Setpoint(self.agent_id, int(world.tick), roll, pitch, 0.0, p.height, mode)
         fc = intent.forecast

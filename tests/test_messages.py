@@ -33,7 +33,7 @@ def world_state() -> WorldState:
 def samples() -> dict:
     """name -> (decoder, a valid message as a map)."""
     w = world_state()
-    hello = Hello(2, 11, "0.1.0+abc", {"v_max": 1.5, "plan_goal": "slot", "brake": True, "footprint": 1}, 7)
+    hello = Hello(2, 11, "0.1.0+abc", {"v_max": 1.5, "plan_goal": "slot", "safety_layer": True, "footprint": 1}, 7)
     rec = RoundRecord(7, 3, 9, (0, 1), ((0, 0), (1, 1)), (Decision(1, "turn", 0.5, 1.5, True),), ((2, "silent"),),
                       (Claim(1, (1, 1), np.array([[1, 2], [2, 2]])),), True, 4, {"world/state": 2})
     grant = Grant(3, True, (Claim(1, (1, 1), np.array([[1, 2], [2, 2]])),), ((0, 0), (1, 1)), 7, 9)
