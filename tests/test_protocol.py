@@ -194,6 +194,29 @@ def test_a_second_coordinator_refuses_itself_within_a_second(net):
         rig.close()
 
 
+def test_a_second_agent_with_a_live_id_refuses_itself_within_a_second(net):
+    """Probe 3: a second `hunt agent --id 2` merged its token with the first's on one key."""
+    from agent.process import Duplicate, refuse_if_taken
+
+    keys = Keys(prefix())
+    first = net()
+    token = first.liveliness().declare_token(keys.alive_agent(2, 100, FP))
+    seen: list = []
+    sub = first.liveliness().declare_subscriber(keys.alive_agent_any(2), lambda smp: seen.append((str(smp.key_expr), str(smp.kind))))
+    try:
+        started = time.monotonic()
+        with pytest.raises(Duplicate, match="agent 2 is already running"):
+            refuse_if_taken(net(), keys, Hello(2, 200, "test", flat_fields(Params())))
+        assert time.monotonic() - started < 1.0
+        assert wait_until(lambda: len(seen) == 2)  # the second showed its token a moment (the world records it) ...
+        assert [k for k, _ in seen] == [keys.alive_agent(2, 200, FP)] * 2 and seen[-1][1].endswith("DELETE")
+        alive = {str(r.ok.key_expr) for r in net().liveliness().get(keys.alive_agent_any(2), timeout=1.0) if r.ok is not None}
+        assert alive == {keys.alive_agent(2, 100, FP)}  # ... and the first's stays
+    finally:
+        sub.undeclare()
+        token.undeclare()
+
+
 def agent_rig(net, **kw):
     from agent.process import AgentProcess
 
