@@ -4,7 +4,8 @@
 `Fuzzer.run(seconds, rate)` sends, from a seeded generator, at `rate` messages a second spread over every key
 of docs/protocol.md: garbage, maps of the right schema with random fields, real-looking messages with one field
 out of its bounds, of another episode, from an incarnation that is not the live one, on another agent's key,
-for a far-future round. It never forges a live process's incarnation: a message with all of that right is the
+for a far-future round; and liveliness tokens whose keys are not of the protocol's shape (a few alive at a time).
+It never forges a live process's incarnation: a message with all of that right is the
 real sender's to make, and access control (`hunt acl`) is what stops a stranger from making it. Every message is
 one that every receiver must drop; `sent` counts them by key expression, `RECEIVERS` says who receives each
 (with N agents), so the swarm's drop counts can be checked to add up.
@@ -39,7 +40,11 @@ RECEIVERS = {
     "coordinator/turn/*": ("coordinator",),
     "coordinator/claim/*": ("coordinator",),
     "coordinator/round": ("world",),
+    "alive/agent/**": ("world", "coordinator", "agents"),
+    "alive/world/**": ("world", "coordinator", "agents"),
+    "alive/coordinator/**": ("world", "coordinator", "agents"),
 }
+TOKENS_ALIVE = 32  # malformed tokens held at a time: a new one undeclares the oldest
 
 
 def loopback_only(endpoint: str) -> None:
@@ -54,6 +59,8 @@ class Fuzzer:
         self.sent = {pattern: 0 for pattern in RECEIVERS}
         self.episode = 0  # the live world's, learnt from its token, so messages of this episode are tried too
         self._lock = threading.Lock()
+        self._tokens: list = []
+        self._made = 0  # tokens declared so far
         self._sub = session.liveliness().declare_subscriber(keys.alive_worlds, self._on_world, history=True)
         base = Simulator(generate("static", 3, agents, 0)).state()
         self.world = replace(base, episode=1)
@@ -61,7 +68,8 @@ class Fuzzer:
             ("world/state", self._world_state), ("world/summary", self._summary), ("world/poses", self._poses),
             ("agent/*/setpoint", self._setpoint), ("agent/*/claim", self._claim_put), ("agent/*/status", self._status),
             ("agent/*/hello", self._hello), ("coordinator/turn/*", self._turn), ("coordinator/claim/*", self._claim_query),
-            ("coordinator/round", self._round),
+            ("coordinator/round", self._round), ("alive/agent/**", self._agent_token),
+            ("alive/world/**", self._world_token), ("alive/coordinator/**", self._coordinator_token),
         ]
 
     def _on_world(self, sample) -> None:
@@ -70,6 +78,9 @@ class Fuzzer:
             self.episode = t[2]
 
     def close(self) -> None:
+        for t in self._tokens:
+            t.undeclare()
+        self._tokens.clear()
         self._sub.undeclare()
 
     def run(self, seconds: float, rate: float, stop: threading.Event | None = None) -> dict[str, int]:
@@ -78,9 +89,13 @@ class Fuzzer:
         n = 0
         while time.monotonic() - start < seconds and not (stop and stop.is_set()):
             pattern, make = self.kinds[self.rng.randrange(len(self.kinds))]
-            key, payload, query = make()
-            if query:
+            key, payload, how = make()
+            if how == "get":
                 self.session.get(key, lambda reply: None, payload=payload, timeout=0.5)
+            elif how == "token":
+                self._tokens.append(self.session.liveliness().declare_token(key))
+                if len(self._tokens) > TOKENS_ALIVE:
+                    self._tokens.pop(0).undeclare()
             else:
                 self.session.put(key, payload)
             self.sent[pattern] += 1
@@ -118,38 +133,38 @@ class Fuzzer:
         key = self.keys.world_state
         r = self.rng.random()
         if r < 0.3:
-            return key, self._garbage(), False
+            return key, self._garbage(), "put"
         w = replace(self.world, tick=self.rng.randrange(0, 10**6), episode=self._episode())
         if r < 0.6 and w.episode != self.episode:
-            return key, w.pack(), False  # a real-looking state of an episode that is not the world's
+            return key, w.pack(), "put"  # a real-looking state of an episode that is not the world's
         d = w.to_dict()
         bad = {"arena": [[0.0, 5.0], [1e6, 1.0], [float("nan"), 3.0]], "tick": [-1, 2**40, 1.5],
                "agents": [dict(d["agents"], id=list(reversed(d["agents"]["id"]))), dict(d["agents"], radius=[-1.0] * self.agents)],
                "target": [dict(d["target"], position=[float("inf"), 0.0]), dict(d["target"], velocity=[1e4, 0.0])],
                "ring": [dict(d["ring"], eps_r=100.0), dict(d["ring"], radius=0.0)], "stale": [1, "no"],
                "basis": [dict(d["basis"], tick=2**31 - 1)]}
-        return key, self._spoil(dict(d, episode=self.episode), bad), False
+        return key, self._spoil(dict(d, episode=self.episode), bad), "put"
 
     def _summary(self):
         key = self.keys.world_summary
         if self.rng.random() < 0.4:
-            return key, self._garbage(), False
+            return key, self._garbage(), "put"
         other = self.rng.randrange(1, 2**53)
-        return key, summary_message({"captured": True, "sim_time": 1.0}, other if other != self.episode else other + 1), False
+        return key, summary_message({"captured": True, "sim_time": 1.0}, other if other != self.episode else other + 1), "put"
 
     def _poses(self):
         bodies = {"cf1": [1.0, 2.0, 1.0, 0.0, 0.0, 0.0, self.rng.choice([1.0, 0.0, 5.0])]}
-        return self.keys.world_poses, Poses(self.rng.randrange(1000), bodies, self._episode()).pack(), False
+        return self.keys.world_poses, Poses(self.rng.randrange(1000), bodies, self._episode()).pack(), "put"
 
     def _setpoint(self):
         agent = self._agent()
         key = self.keys.setpoint(self.rng.choice([agent, agent, "x"]))
         if self.rng.random() < 0.3:
-            return key, self._garbage(), False
+            return key, self._garbage(), "put"
         sp = Setpoint(agent, self.rng.randrange(10**6), 1.0, -1.0, 0.0, 1.0, "plan", self._episode(), self._stranger())
         bad = {"roll": [15.5, -90.0, float("nan")], "yaw_rate": [1.0, -30.0], "height": [-1.0, 50.0], "id": [agent + 1, -3],
                "incarnation": [self._stranger()], "mode": ["fly"]}
-        return key, self._spoil(sp.to_dict(), bad), False
+        return key, self._spoil(sp.to_dict(), bad), "put"
 
     def _op(self, kind: str) -> bytes:
         agent = self._agent()
@@ -163,35 +178,57 @@ class Fuzzer:
         return self._spoil(o.to_dict(), bad)
 
     def _claim_put(self):
-        return self.keys.claim_op(self._agent()), self._op(self.rng.choice(["claim", "done"])), False
+        return self.keys.claim_op(self._agent()), self._op(self.rng.choice(["claim", "done"])), "put"
 
     def _turn(self):
-        return self.keys.turn(self._agent()), self._op("turn"), True
+        return self.keys.turn(self._agent()), self._op("turn"), "get"
 
     def _claim_query(self):
-        return self.keys.claim(self._agent()), self._op("claim"), True
+        return self.keys.claim(self._agent()), self._op("claim"), "get"
 
     def _status(self):
         agent = self._agent()
         if self.rng.random() < 0.3:
-            return self.keys.status(agent), self._garbage(), False
+            return self.keys.status(agent), self._garbage(), "put"
         st = Status(agent, self.rng.randrange(10**6), "plan", 1.0, ((1.0, 1.0),), 2.0, self._episode(), self._stranger(), {"x": 1})
         bad = {"incarnation": [self._stranger()], "phi_d": [100.0], "path": [[[1e9, 0.0]]], "dropped": [{"x": -1}], "id": [agent + 1]}
-        return self.keys.status(agent), self._spoil(st.to_dict(), bad), False
+        return self.keys.status(agent), self._spoil(st.to_dict(), bad), "put"
 
     def _hello(self):
         agent = self._agent()
         if self.rng.random() < 0.3:
-            return self.keys.hello(agent), self._garbage(), False
+            return self.keys.hello(agent), self._garbage(), "put"
         h = Hello(agent, self._stranger(), "0.0.0", {"v_max": self.rng.random()}, self._episode())
         d = msgpack.unpackb(h.pack())
         bad = {"fingerprint": ["0" * 16], "id": [agent + 1], "incarnation": [self._stranger()], "params": [{"v": [1]}]}
-        return self.keys.hello(agent), self._spoil(d, bad), False
+        return self.keys.hello(agent), self._spoil(d, bad), "put"
+
+    def _token(self, shapes: list[str]):
+        """A token key under one of the protocol's families that is not of its shape (every receiver drops it).
+        Each key is new (`n` counts them): Zenoh merges two live tokens on one key, so a repeat would reach no one."""
+        return f"{self.keys.prefix}/alive/{self.rng.choice(shapes)}", b"", "token"
+
+    def _n(self) -> int:
+        self._made += 1
+        return self._made
+
+    def _agent_token(self):
+        a, n, fp = self._agent(), self._n(), "0123456789abcdef"
+        return self._token([f"agent/{a}/{n}", f"agent/{a}/{n}/{fp}/more", f"agent/two/{n}/{fp}", f"agent/{a}/{n}/{'Z' * 16}",
+                            f"agent/{a}/{n}/{fp[:15]}", f"agent/{a}/{2**60 + n}/{fp}"])
+
+    def _world_token(self):
+        n = self._n()
+        return self._token([f"world/first{n}", f"world/{n}/{self._stranger()}", f"world/{2**60 + n}"])
+
+    def _coordinator_token(self):
+        n = self._n()
+        return self._token([f"coordinator/x{n}", f"coordinator/{n}/more", f"coordinator/{2**60 + n}"])
 
     def _round(self):
         key = self.keys.coordinator_round
         if self.rng.random() < 0.3:
-            return key, self._garbage(), False
+            return key, self._garbage(), "put"
         rec = RoundRecord(self._episode(), self.rng.randrange(10**6), self._stranger(), (0, 1), ((0, 0), (1, 1)), ())
         bad = {"coordinator": [self._stranger()], "members": [[-1]], "decisions": [[{"id": 0}]], "dropped": [{"x": "many"}]}
-        return key, self._spoil(rec.to_dict(), bad), False
+        return key, self._spoil(rec.to_dict(), bad), "put"
