@@ -263,9 +263,19 @@ def test_the_swarms_fingerprint_is_the_majoritys_and_the_odd_member_is_refused_n
     assert two.accepted_names() == {4}
 
 
+OTHER_VALUE = {"plan_goal": "target", "beta_mode": "replace", "connectivity": 4}  # where a nudged value is not allowed
+
+
 def test_a_fingerprint_covers_the_version_and_every_parameter():
     p = flat_fields(Params())
     assert len(p) == len(Params.names())
+    for name, value in p.items():  # every parameter, nested groups (weights, beta, safety, ...) too, changes it
+        if name in OTHER_VALUE or isinstance(value, bool):
+            other = OTHER_VALUE.get(name, not value)
+        else:
+            other = value + 1 if isinstance(value, int) else value * 1.1 + 0.01
+        changed = flat_fields(Params().with_overrides({name: other}))
+        assert changed[name] != value and fingerprint("1", changed) != fingerprint("1", p), name
     assert fingerprint("1", p) == fingerprint("1", dict(reversed(list(p.items()))))
     assert fingerprint("1", p) != fingerprint("2", p) != fingerprint("1", dict(p, k_s=0.0))
     with pytest.raises(MessageError):  # a hello must say its true fingerprint
