@@ -43,6 +43,7 @@ ESCAPE_TILTS = (0.95, 0.5)  # shares of the attitude limit an escape maneuver ho
 ESCAPE_HOLDS = (2, 4, 7, 10, 15, 20)  # periods an escape maneuver holds its input before braking
 ESCAPE_GAIN = 0.01  # m: an escape maneuver replaces the QP's answer only if it keeps this much more clearance
 SOFT_CAP = 0.95  # a moving-obstacle row never asks for more than this share of the attitude limit along its normal
+ESCAPING = "escaping"  # the key under which an agent's `modes` keeps the escape input it flew last tick
 
 
 @dataclass(frozen=True)
@@ -318,6 +319,7 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
     ub = scene.u_brake[row]
     hard = hard_constraints(scene, row)
     kept = {} if modes is None else modes
+    held = kept.get(ESCAPING)
     families, chosen = moving_constraints(scene, row, kept)
     if not families and not len(hard.b) and np.hypot(*u_nominal) <= d.a_max:
         best, miss = u_nominal.copy(), 0.0
@@ -340,10 +342,26 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
         return ub * min(1.0, d.a_max / max(float(np.hypot(*ub)), 1e-12)), "braking"
     if miss > MET:  # the QP's answer leaves a moving obstacle too close: a longer maneuver may get out of its way
         inputs, margins = escapes(scene, row, hard)
-        if len(margins) and margins.max() > escape_margin(scene, row, best) + ESCAPE_GAIN:
-            return inputs[int(np.argmax(margins))], "escaping"
+        if len(margins):
+            pick = _committed(inputs, margins, held)
+            # an escape under way is kept unless the QP's answer is clearly better, so it is flown, not dithered
+            gain = -ESCAPE_GAIN if held is not None else ESCAPE_GAIN
+            if margins[pick] > escape_margin(scene, row, best) + gain:
+                if modes is not None:
+                    modes[ESCAPING] = tuple(float(c) for c in inputs[pick])
+                return inputs[pick], "escaping"
         return best, "yielding"
     return best, ("free" if np.allclose(best, u_nominal, atol=1e-9) else "filtered")
+
+
+def _committed(inputs: np.ndarray, margins: np.ndarray, held: tuple | None) -> int:
+    """The escape to fly: the one keeping the most clearance, or the one under way if it keeps nearly as much."""
+    pick = int(np.argmax(margins))
+    if held is not None:
+        same = np.flatnonzero(np.all(np.abs(inputs - np.asarray(held)) < 1e-9, axis=1))
+        if len(same) and margins[same[0]] >= margins[pick] - ESCAPE_GAIN:
+            return int(same[0])
+    return pick
 
 
 def _miss(families: list[Constraints], u: np.ndarray | None) -> float:

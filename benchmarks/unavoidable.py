@@ -123,7 +123,7 @@ def flown_inputs(states: np.ndarray, dt: float = DT, alpha: float = ALPHA) -> np
 def check_episode(entry: dict) -> list[dict]:
     """Every collision with a moving obstacle in one logged MPC episode, each with the search's verdict."""
     from agent.params import Params
-    from benchmarks.failures import replay
+    from failures import replay  # benchmarks/ is on the path of a script and of its spawned workers
     from tools.episode import run_mpc
     from world import generator
 

@@ -181,3 +181,14 @@ def test_the_prediction_moves_obstacles_as_the_simulator_does_whatever_is_asked_
         actual.append(sim.obstacle_positions.copy())
         sim.step({})
     np.testing.assert_array_equal(fc.obstacle_steps(79), np.array(actual))
+
+
+def test_an_escape_under_way_is_flown_on_unless_another_keeps_clearly_more():
+    from agent.safety import ESCAPE_GAIN, _committed
+
+    inputs = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    margins = np.array([0.10, 0.10 + 0.5 * ESCAPE_GAIN, 0.0])
+    assert _committed(inputs, margins, None) == 1
+    assert _committed(inputs, margins, (1.0, 0.0)) == 0  # nearly as good and under way: kept
+    assert _committed(inputs, margins, (-1.0, 0.0)) == 1  # under way but clearly worse: dropped
+    assert _committed(inputs, margins, (0.5, 0.5)) == 1  # no longer among the admissible ones
