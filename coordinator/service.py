@@ -139,10 +139,15 @@ class Coordinator(Shell):
         return None
 
     def _retry(self, now: float) -> list:
+        """Give every waiting message another try, again while some are taken: a world state taken late in one
+        pass (its token came after it) lets in the ops of its round that waited ahead of it."""
         out: list = []
-        for entry in self.waiting.retry(lambda e: self._take(e, out), now):
-            out += self._refuse(entry, "waited in vain")
-        return out
+        while True:
+            before = len(self.waiting)
+            for entry in self.waiting.retry(lambda e: self._take(e, out), now):
+                out += self._refuse(entry, "waited in vain")
+            if len(self.waiting) in (0, before):
+                return out
 
     def _refuse(self, entry, reason: str) -> list:
         kind, key, msg, token, _ = entry

@@ -65,8 +65,9 @@ class Rounds:
             return None  # a late op: refused as an old round
         w = self.worlds.get(op.round)
         if w is None:
-            latest = max(self.worlds, default=None)
-            return "early round" if latest is not None and latest < op.round <= latest + AHEAD else "unknown round"
+            # before the episode's first state, its tick 0 is the one that may be on its way
+            latest = max(self.worlds, default=-1)
+            return "early round" if latest < op.round <= latest + AHEAD else "unknown round"
         if op.agent_id not in w[0]:
             return "not a member"
         if op.op == "claim" and off_grid(np.asarray(op.cells), w[1], op.cell):

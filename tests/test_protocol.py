@@ -156,6 +156,41 @@ def test_a_new_world_episode_resets_the_coordinator_and_a_far_future_round_touch
         rig.close()
 
 
+def test_ops_that_overtake_an_episodes_first_state_or_its_world_token_wait_for_them(net):
+    """Lockstep after a world restart diverged from in-process about once in 28 episodes: an agent's first op of
+    an episode could reach the coordinator before tick 0's world state (Zenoh orders two senders' messages in no
+    way), and with no state of the episode yet it was refused as a far-future round (the agent did not plan, the
+    round waited for a member whose `done` was dropped, the world resent the state); with the state and the op
+    both ahead of the world's token, the op was tried before the state and then waited in vain."""
+    rig = CoordinatorRig(net)
+    try:
+        for episode, token_first in ((1, True), (2, False)):
+            w, = states(3, episode, [0])
+            if token_first:
+                rig.new_world(episode)
+            elif rig.world is not None:
+                rig.world.undeclare()
+                rig.world = None
+                assert wait_until(lambda: rig.coord.worlds.bound("world") is None)
+            rig.op("done", 0, 0, episode)  # both encirclers' ops come before the state of their round
+            rig.op("done", 1, 0, episode)
+            if not token_first:
+                rig.s.put(rig.keys.world_state, w.pack())
+            assert wait_until(lambda: len(rig.coord.waiting) == (2 if token_first else 3)), rig.coord.drops.by_key
+            if token_first:
+                rig.s.put(rig.keys.world_state, w.pack())
+            else:
+                rig.world = rig.s.liveliness().declare_token(rig.keys.alive_world(episode))
+            g = rig.op("turn", 2, 0, episode, cls=1)  # the planner's turn comes: the encirclers are done
+            assert g is not None and g.ok and (g.episode, g.round) == (episode, 0), g
+            assert g.priorities == ((0, 0), (0, 1), (1, 2))
+            rig.op("done", 2, 0, episode, cls=1)
+            assert wait_until(lambda: any(r.episode == episode and r.complete for r in rig.records))
+            assert rig.coord.drops.by_key == {} and len(rig.coord.waiting) == 0
+    finally:
+        rig.close()
+
+
 def test_an_op_speaks_only_for_its_own_key_and_incarnation(net):
     """Probe 2: from its own key agent 0 could mark agent 3 done, give it a priority, or book cells as agent 5."""
     rig = CoordinatorRig(net)

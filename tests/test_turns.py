@@ -170,6 +170,17 @@ def test_a_far_future_round_is_refused_and_the_next_hundred_turns_are_granted():
     assert granted == 24
 
 
+def test_before_an_episodes_first_state_an_op_for_its_first_ticks_waits_and_a_later_one_is_refused():
+    """An agent's first op of an episode can reach the coordinator before tick 0's world state: it was refused
+    as a far-future round (the agent did not plan, lockstep diverged from in-process)."""
+    import coordinator.turns
+
+    r = coordinator.turns.Rounds(episode=3)  # no world state yet (this module's Rounds has 30)
+    assert [r.problem(op("done", 0, 0, rnd=t, episode=3)) for t in (0, 1, 2, 10**6)] == ["early round", "early round", "unknown round", "unknown round"]
+    r.world(0, [0], (10.0, 10.0))
+    assert r.problem(op("done", 0, 0, rnd=0, episode=3)) is None and r.round is None
+
+
 def test_an_op_of_another_episode_touches_nothing():
     r = Rounds(episode=5)
     assert r.problem(op("done", 0, 0, episode=4)) == "other episode"
