@@ -11,7 +11,10 @@ costing j_s + j_t), and each earlier layer is eq. 28: J(t_n, c) = min_a J(t_{n+1
 a in {stay, +-x, +-y}, j_stay = j_t and j_move = j_s + j_t; blocked cells are infinite. Blocked means the
 agent's body would touch the obstacle (plus a hair); the safety margin beyond that is a band of finite cost
 instead, so an agent that has strayed into it can always plan its way out, and a gap narrower than two
-margins is dear but not closed. Everything is whole-array numpy: one layer of the DP is five shifted minima.
+margins is dear but not closed.
+
+The loops are compiled kernels (numba, cached on disk: `agent.kernels`); tests/numpy_reference.py keeps the
+whole-array numpy transcription they are pinned to, bit for bit (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+
+from agent.kernels import jit
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
@@ -69,6 +72,11 @@ class Grid:
         return (np.arange(nx) + 0.5) * self.cell, (np.arange(ny) + 0.5) * self.cell
 
 
+def _floats(a) -> np.ndarray:
+    """A kernel's array argument: C-contiguous float64 (one compiled version, no copy when it already is)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float) -> np.ndarray:
     """Blocked cells (L, nx, ny) for circles at `centers` (L, M, 2) (one row per layer) of `radii` (M,),
     each grown by `inflate`; plus a band of `inflate` along the walls.
@@ -77,134 +85,163 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     circle that stays put is tested in one layer only.
     """
     nx, ny = grid.shape
-    layers = centers.shape[0]
-    blocked = np.zeros((layers, nx, ny), dtype=bool)
     xs, ys = grid.centers()
     wall_x = (xs < inflate) | (xs > grid.width - inflate)
     wall_y = (ys < inflate) | (ys > grid.height - inflate)
+    blocked = np.zeros((centers.shape[0], nx, ny), dtype=bool)
     blocked |= wall_x[None, :, None] | wall_y[None, None, :]
-    m = centers.shape[1]
-    if m == 0:
-        return blocked
-    still = np.all(centers == centers[0:1], axis=(0, 2))
-    if still.any() and layers > 1:  # circles that do not move are rasterised once, not once per layer
-        blocked |= occupancy(grid, centers[0:1, still], radii[still], inflate)[0]
-        if still.all():
-            return blocked
-        centers, radii = centers[:, ~still], radii[~still]
-    reach = radii + inflate  # (M,)
-    half = int(math.ceil(float(reach.max()) / grid.cell)) + 1
-    offs = np.arange(-half, half + 1)
-    base = np.floor(centers / grid.cell).astype(np.int64)  # (L, M, 2)
-    ix = base[..., 0, None, None] + offs[None, None, :, None]  # (L, M, P, 1)
-    iy = base[..., 1, None, None] + offs[None, None, None, :]  # (L, M, 1, P)
-    dx = (ix + 0.5) * grid.cell - centers[..., 0, None, None]
-    dy = (iy + 0.5) * grid.cell - centers[..., 1, None, None]
-    inside = dx * dx + dy * dy < (reach * reach)[None, :, None, None]
-    valid = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    hit = inside & valid
-    layer = np.broadcast_to(np.arange(layers)[:, None, None, None], hit.shape)
-    ixb = np.broadcast_to(ix, hit.shape)
-    iyb = np.broadcast_to(iy, hit.shape)
-    blocked[layer[hit], ixb[hit], iyb[hit]] = True
+    _stamp_circles(blocked, _floats(centers), _floats(radii) + inflate, float(grid.cell))
     return blocked
 
 
-def shifted_min(a: np.ndarray) -> np.ndarray:
-    """min over the four 4-neighbours of each cell (inf beyond the border); works on (..., nx, ny)."""
-    out = np.full_like(a, INF)
-    np.minimum(out[..., 1:, :], a[..., :-1, :], out=out[..., 1:, :])
-    np.minimum(out[..., :-1, :], a[..., 1:, :], out=out[..., :-1, :])
-    np.minimum(out[..., :, 1:], a[..., :, :-1], out=out[..., :, 1:])
-    np.minimum(out[..., :, :-1], a[..., :, 1:], out=out[..., :, :-1])
-    return out
-
-
-def shifted_min_diagonal(a: np.ndarray) -> np.ndarray:
-    """min over the four diagonal neighbours of each cell (inf beyond the border)."""
-    out = np.full_like(a, INF)
-    np.minimum(out[..., 1:, 1:], a[..., :-1, :-1], out=out[..., 1:, 1:])
-    np.minimum(out[..., :-1, :-1], a[..., 1:, 1:], out=out[..., :-1, :-1])
-    np.minimum(out[..., 1:, :-1], a[..., :-1, 1:], out=out[..., 1:, :-1])
-    np.minimum(out[..., :-1, 1:], a[..., 1:, :-1], out=out[..., :-1, 1:])
-    return out
-
-
-def _grid_edges(passable: np.ndarray, w_axis: float, w_diag: float) -> csr_matrix:
-    """The 8-connected grid graph of passable cells, both directions, as a sparse matrix."""
-    nx, ny = passable.shape
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    rows, cols, wts = [], [], []
-    for dx, dy, wt in ((1, 0, w_axis), (0, 1, w_axis), (1, 1, w_diag), (1, -1, w_diag)):
-        a = passable[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)]
-        b = passable[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None]
-        both = a & b
-        src = idx[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)][both]
-        dst = idx[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None][both]
-        rows += [src, dst]
-        cols += [dst, src]
-        wts += [np.full(len(src), wt)] * 2
-    return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+@jit
+def _stamp_circles(blocked, centers, reach, cell):
+    """Mark every cell whose centre is closer than reach[m] to circle m's centre in its layer; a circle at the
+    same place in every layer is tested once and marked in all."""
+    layers, nx, ny = blocked.shape
+    still_cells = np.zeros((nx, ny), dtype=np.bool_)
+    for m in range(centers.shape[1]):
+        still = layers > 1
+        for n in range(1, layers):
+            if centers[n, m, 0] != centers[0, m, 0] or centers[n, m, 1] != centers[0, m, 1]:
+                still = False
+                break
+        r2 = reach[m] * reach[m]
+        half = int(math.ceil(reach[m] / cell)) + 1
+        for n in range(1 if still else layers):
+            out = still_cells if still else blocked[n]
+            cx, cy = centers[n, m, 0], centers[n, m, 1]
+            bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
+            for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
+                dx = (ix + 0.5) * cell - cx
+                for iy in range(max(by - half, 0), min(by + half + 1, ny)):
+                    dy = (iy + 0.5) * cell - cy
+                    if dx * dx + dy * dy < r2:
+                        out[ix, iy] = True
+    for n in range(layers):
+        for ix in range(nx):
+            for iy in range(ny):
+                if still_cells[ix, iy]:
+                    blocked[n, ix, iy] = True
 
 
 def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
-    """Cost-to-seeds through free cells with 8-connected steps weighted w_axis and w_diag: Dijkstra on the
-    grid graph of passable cells (scipy's, in C); tests pin it to a plain Bellman-Ford relaxation."""
-    passable = free | seeds
-    sources = np.flatnonzero(seeds)
-    if len(sources) == 0:
-        return np.full(passable.shape, INF)
-    dist = dijkstra(_grid_edges(passable, w_axis, w_diag), directed=False, indices=sources, min_only=True)
-    return dist.reshape(passable.shape)
+    """Cost-to-seeds through free cells (seeds count as free) with 8-connected steps weighted w_axis and
+    w_diag: Dijkstra on the grid, its priority queue two first-in-first-out queues (one per step weight:
+    cells leave in order of cost, so each queue is sorted by itself). Every correct Dijkstra gives the same
+    floating-point sums (a cell's is its cheapest settled neighbour's plus one step): scipy's on the grid
+    graph too, to the bit."""
+    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag))
+
+
+@jit
+def _padded(mask):
+    """mask (nx, ny) flattened with a border of False cells around it: neighbours need no bounds checks."""
+    nx, ny = mask.shape
+    out = np.zeros((nx + 2) * (ny + 2), dtype=np.bool_)
+    for x in range(nx):
+        for y in range(ny):
+            out[(x + 1) * (ny + 2) + y + 1] = mask[x, y]
+    return out
+
+
+@jit
+def _unpadded(flat, nx, ny):
+    out = np.empty((nx, ny))
+    for x in range(nx):
+        for y in range(ny):
+            out[x, y] = flat[(x + 1) * (ny + 2) + y + 1]
+    return out
+
+
+@jit
+def _dijkstra(passable, seeds, w_axis, w_diag):
+    nx, ny = passable.shape
+    row = ny + 2
+    axis_steps = np.array([row, -row, 1, -1])
+    diag_steps = np.array([row + 1, row - 1, -row + 1, -row - 1])
+    open_ = _padded(passable)
+    dist = np.full(open_.shape[0], np.inf)
+    seed_cells = np.flatnonzero(_padded(seeds))
+    size = open_.shape[0] * 4 + 1
+    axis_key, axis_cell = np.empty(size), np.empty(size, dtype=np.int64)
+    diag_key, diag_cell = np.empty(size), np.empty(size, dtype=np.int64)
+    a_head = a_tail = d_head = d_tail = s_head = 0
+    for c in seed_cells:
+        dist[c] = 0.0
+    while True:
+        if s_head < seed_cells.shape[0]:  # the seeds first (cost 0), then the cheaper queue head
+            c, d = seed_cells[s_head], 0.0
+            s_head += 1
+        elif a_head < a_tail and (d_head == d_tail or axis_key[a_head] <= diag_key[d_head]):
+            c, d = axis_cell[a_head], axis_key[a_head]
+            a_head += 1
+        elif d_head < d_tail:
+            c, d = diag_cell[d_head], diag_key[d_head]
+            d_head += 1
+        else:
+            break
+        if d > dist[c] or not open_[c]:  # already settled at a lower cost (or a seed settled twice)
+            continue
+        open_[c] = False
+        for k in range(4):
+            n = c + axis_steps[k]
+            if open_[n] and d + w_axis < dist[n]:
+                dist[n] = d + w_axis
+                axis_key[a_tail], axis_cell[a_tail] = dist[n], n
+                a_tail += 1
+        for k in range(4):
+            n = c + diag_steps[k]
+            if open_[n] and d + w_diag < dist[n]:
+                dist[n] = d + w_diag
+                diag_key[d_tail], diag_cell[d_tail] = dist[n], n
+                d_tail += 1
+    return _unpadded(dist, nx, ny)
 
 
 class GridGraph:
-    """`weighted_wavefront` for many queries on one free mask: the graph is built once (per world state) and
-    each query prices the edges of its extra removed cells out instead of rebuilding it. Same results."""
+    """The cells free at t_f, shared by every agent's wavefronts in a tick; `distances` is `weighted_wavefront`
+    with some of them removed."""
 
     def __init__(self, free: np.ndarray, w_axis: float, w_diag: float) -> None:
         self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
-        self.graph = _grid_edges(free, w_axis, w_diag)
-        self._rows = np.repeat(np.arange(free.size), np.diff(self.graph.indptr))
 
     def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None) -> np.ndarray:
-        if np.any(seeds & ~self.free):  # a seed in a blocked cell counts as free: rebuild for that rare case
-            free = self.free if removed is None else self.free & ~removed
-            return weighted_wavefront(free, seeds, self.w_axis, self.w_diag)
-        graph = self.graph
-        if removed is not None and np.any(removed & self.free):
-            cut = (removed & ~seeds).ravel()
-            data = graph.data.copy()
-            data[cut[self._rows] | cut[graph.indices]] = INF
-            graph = csr_matrix((data, graph.indices, graph.indptr), shape=graph.shape)
-        sources = np.flatnonzero(seeds)
-        if len(sources) == 0:
-            return np.full(self.free.shape, INF)
-        dist = dijkstra(graph, directed=False, indices=sources, min_only=True).reshape(self.free.shape)
-        if removed is not None:
-            dist[removed & ~seeds] = INF
-        return dist
+        free = self.free if removed is None else self.free & ~removed
+        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """4-connected breadth-first distance (in steps) from `seeds` through `free` cells; inf if unreachable.
-    Seeds count as free. One numpy dilation per wavefront level."""
-    dist = np.full(free.shape, INF)
-    frontier = seeds.copy()
-    passable = free | seeds
-    visited = frontier.copy()
-    level = 0
-    while frontier.any():
-        dist[frontier] = level
-        grown = np.zeros_like(frontier)
-        grown[1:, :] |= frontier[:-1, :]
-        grown[:-1, :] |= frontier[1:, :]
-        grown[:, 1:] |= frontier[:, :-1]
-        grown[:, :-1] |= frontier[:, 1:]
-        frontier = grown & passable & ~visited
-        visited |= frontier
-        level += 1
-    return dist
+    Seeds count as free."""
+    return _breadth_first(free | seeds, seeds)
+
+
+@jit
+def _breadth_first(passable, seeds):
+    nx, ny = passable.shape
+    row = ny + 2
+    steps = np.array([row, -row, 1, -1])
+    open_ = _padded(passable)
+    dist = np.full(open_.shape[0], np.inf)
+    queue = np.flatnonzero(_padded(seeds))
+    tail = queue.shape[0]
+    queue = np.concatenate((queue, np.empty(open_.shape[0], dtype=np.int64)))
+    for c in queue[:tail]:
+        dist[c] = 0.0
+        open_[c] = False
+    head = 0
+    while head < tail:
+        c = queue[head]
+        head += 1
+        for k in range(4):
+            n = c + steps[k]
+            if open_[n]:
+                open_[n] = False
+                dist[n] = dist[c] + 1.0
+                queue[tail] = n
+                tail += 1
+    return _unpadded(dist, nx, ny)
 
 
 def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: float = 0.0, j_blocked: float = INF) -> np.ndarray:
@@ -220,15 +257,29 @@ def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: 
 def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4) -> np.ndarray:
     """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
     J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny)."""
-    layers = cost.shape[0]
+    return _backward(_floats(j_final), _floats(cost), float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t),
+                     connectivity == 8)
+
+
+@jit
+def _backward(j_final, cost, j_stay, j_axis, j_diag, diagonal):
+    layers, nx, ny = cost.shape
     j = np.empty(cost.shape)
-    j[-1] = j_final + cost[-1]
+    nxt = np.full((nx + 2, ny + 2), np.inf)  # layer n + 1 with a border of inf: off-grid moves cost inf
+    for x in range(nx):
+        for y in range(ny):
+            j[layers - 1, x, y] = j_final[x, y] + cost[layers - 1, x, y]
     for n in range(layers - 2, -1, -1):
-        nxt = j[n + 1]
-        layer = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t))
-        if connectivity == 8:
-            np.minimum(layer, shifted_min_diagonal(nxt) + (SQRT2 * j_s + j_t), out=layer)
-        j[n] = layer + cost[n]
+        nxt[1:-1, 1:-1] = j[n + 1]
+        for x in range(1, nx + 1):
+            for y in range(1, ny + 1):
+                # the cheapest neighbour, then its step cost: min(a + c, b + c) = min(a, b) + c in floating point too
+                axis = min(min(nxt[x - 1, y], nxt[x + 1, y]), min(nxt[x, y - 1], nxt[x, y + 1]))
+                best = min(nxt[x, y] + j_stay, axis + j_axis)
+                if diagonal:
+                    diag = min(min(nxt[x - 1, y - 1], nxt[x - 1, y + 1]), min(nxt[x + 1, y - 1], nxt[x + 1, y + 1]))
+                    best = min(best, diag + j_diag)
+                j[n, x - 1, y - 1] = best + cost[n, x - 1, y - 1]
     return j
 
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from agent.kernels import jit, matmul
+
 ALPHA = 5.5759  # 1/s, Crazyflie 2.1 attitude + actuation lag (paper, Sec. II-A)
 G = 9.81  # m/s^2
 DT = 0.1  # s, default control period: the rate agents publish setpoints at
@@ -43,16 +45,24 @@ def discrete_model(dt: float = DT, alpha: float = ALPHA) -> tuple[np.ndarray, np
     m[:6, :6] = a
     m[:6, 6:] = b
     e = expm(m * dt)
-    fx, fu = e[:6, :6], e[:6, 6:]
+    fx, fu = e[:6, :6].copy(), e[:6, 6:].copy()  # contiguous, so a kernel gets them without a copy
     fx.setflags(write=False)
     fu.setflags(write=False)
     return fx, fu
 
 
 def step(states: np.ndarray, u: np.ndarray, dt: float = DT, alpha: float = ALPHA) -> np.ndarray:
-    """Advance states (..., 6) under inputs (..., 2) held for dt."""
+    """Advance states (N, 6) or (6,) under inputs (N, 2) or (2,) held for dt."""
     fx, fu = discrete_model(dt, alpha)
-    return states @ fx.T + u @ fu.T
+    x, v = np.asarray(states, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    out = advance(np.ascontiguousarray(x.reshape(-1, 6)), np.ascontiguousarray(v.reshape(-1, 2)), fx.T, fu.T)
+    return out.reshape(x.shape)
+
+
+@jit
+def advance(states, u, fx_t, fu_t):
+    """eq. 5 with its matrices given (transposed): x' = F_x x + F_u u for every row of states (N, 6)."""
+    return matmul(states, fx_t) + matmul(u, fu_t)
 
 
 def max_acceleration(max_tilt_deg: float = MAX_TILT_DEG, g: float = G) -> float:

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agent.dynamics import Drone, step
+from agent.dynamics import Drone, advance, discrete_model
+from agent.kernels import jit, matmul
 from agent.limits import limit_input
 from agent.lqr import EncirclementWeights, encirclement_gain, joint_encirclement_gain
 
@@ -34,9 +35,10 @@ class EncirclementLaw:
         return EncirclementLaw(k_self, k_other, arc, drone)
 
 
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles into [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+@jit
+def wrap(angle):
+    """Angles into [-pi, pi) (a float or an array)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def slot_angles(n: int) -> np.ndarray:
@@ -61,9 +63,8 @@ def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
     return slots
 
 
-def polar_errors(
-    states: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: float, arc_sat: float = math.inf
-) -> tuple[np.ndarray, np.ndarray]:
+@jit
+def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
     """(E, phi): the error vector of eq. 12 for each agent (N, 6) and its polar angle (N,). `target` is the
     target's state (6,) in the agents' layout: position, velocity, acceleration.
 
@@ -78,25 +79,28 @@ def polar_errors(
     angle error: the tangential velocity and acceleration are still damped. The radial error is never
     clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
     """
-    rel = states - target
-    px, py, vx, vy, ax, ay = rel.T
-    r = np.maximum(np.hypot(px, py), 1e-6)
-    phi = np.arctan2(py, px)
-    rdot = (px * vx + py * vy) / r
-    r2 = r**2
-    phidot = (px * vy - py * vx) / r2
-    rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot**2 / r
-    phiddot = (px * ay - py * ax) / r2 - 2 * rdot * phidot / r
-    dphi = wrap(phi - phi_d)
-    if math.isfinite(arc_sat):
-        dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
-    e = np.empty((len(r), 6))
-    e[:, 0] = r - r_d
-    e[:, 1] = r * dphi
-    e[:, 2] = rdot
-    e[:, 3] = rdot * dphi + r * phidot
-    e[:, 4] = rddot
-    e[:, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
+    n = states.shape[0]
+    e, phi = np.empty((n, 6)), np.empty(n)
+    for i in range(n):
+        px, py = states[i, 0] - target[0], states[i, 1] - target[1]
+        vx, vy = states[i, 2] - target[2], states[i, 3] - target[3]
+        ax, ay = states[i, 4] - target[4], states[i, 5] - target[5]
+        r = max(math.hypot(px, py), 1e-6)
+        phi[i] = math.atan2(py, px)
+        rdot = (px * vx + py * vy) / r
+        r2 = r * r
+        phidot = (px * vy - py * vx) / r2
+        rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot * rdot / r
+        phiddot = (px * ay - py * ax) / r2 - 2 * rdot * phidot / r
+        dphi = wrap(phi[i] - phi_d[i])
+        if math.isfinite(arc_sat):
+            dphi = min(max(r * dphi, -arc_sat), arc_sat) / r
+        e[i, 0] = r - r_d
+        e[i, 1] = r * dphi
+        e[i, 2] = rdot
+        e[i, 3] = rdot * dphi + r * phidot
+        e[i, 4] = rddot
+        e[i, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
     return e, phi
 
 
@@ -108,12 +112,20 @@ def arc_saturation(k_single: np.ndarray, v_max: float) -> float:
 def polar_inputs(e: np.ndarray, phi: np.ndarray, k_self: np.ndarray, k_other: np.ndarray) -> np.ndarray:
     """World-frame inputs for every agent from the joint gain (eqs. 19, 23), rotated back by eqs. 10-11:
     u'_i = K_self e_i + K_other sum_{j != i} e_j."""
-    total = e.sum(axis=0)
-    u_polar = e @ k_self.T + (total[None, :] - e) @ k_other.T  # (N, 2): [u_r, u_phi]
-    c, s = np.cos(phi), np.sin(phi)
+    return _polar_inputs(_floats(e), _floats(phi), k_self.T, k_other.T)
+
+
+@jit
+def _polar_inputs(e, phi, k_self_t, k_other_t):
+    total = np.zeros(e.shape[1])
+    for i in range(e.shape[0]):
+        total += e[i]
+    u_polar = matmul(e, k_self_t) + matmul(total - e, k_other_t)  # (N, 2): [u_r, u_phi]
     u = np.empty_like(u_polar)
-    u[:, 0] = c * u_polar[:, 0] - s * u_polar[:, 1]
-    u[:, 1] = s * u_polar[:, 0] + c * u_polar[:, 1]
+    for i in range(e.shape[0]):
+        c, s = math.cos(phi[i]), math.sin(phi[i])
+        u[i, 0] = c * u_polar[i, 0] - s * u_polar[i, 1]
+        u[i, 1] = s * u_polar[i, 0] + c * u_polar[i, 1]
     return u
 
 
@@ -121,9 +133,15 @@ def encirclement_inputs(states: np.ndarray, target: np.ndarray, phi_d: np.ndarra
     """The encirclement law for all agents: joint LQR on the polar errors, plus the target's acceleration as
     feedforward (the errors are relative, so an agent must also accelerate with the target), then the speed
     and attitude limits."""
-    e, phi = polar_errors(states, target, phi_d, r_d, law.arc_sat)
-    u = polar_inputs(e, phi, law.k_self, law.k_other) + target[4:6]
-    return limit_input(u, states, law.drone.v_max, law.drone.a_max)
+    d = law.drone
+    return _encirclement_inputs(_floats(states), _floats(target), _floats(phi_d), float(r_d), law.k_self.T,
+                                law.k_other.T, law.arc_sat, d.v_max, d.a_max)
+
+
+@jit
+def _encirclement_inputs(states, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max):
+    e, phi = polar_errors(states, target, phi_d, r_d, arc_sat)
+    return limit_input(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], states, v_max, a_max)
 
 
 def predict_encirclement(
@@ -133,14 +151,25 @@ def predict_encirclement(
     """Algorithm 3, step 1: all agents following the encirclement law for `steps` steps of the law's period,
     the target at constant velocity from `target_p`. Returns positions (steps + 1, N, 2) and the final states
     (N, 6), from which a longer prediction continues."""
-    dt, alpha = law.drone.dt, law.drone.alpha
-    out = np.empty((steps + 1, len(states), 2))
+    d = law.drone
+    fx, fu = discrete_model(d.dt, d.alpha)
+    return _predict(_floats(states), _floats(target_p), _floats(target_v), _floats(phi_d), float(r_d), law.k_self.T,
+                    law.k_other.T, law.arc_sat, d.v_max, d.a_max, fx.T, fu.T, d.dt, int(steps))
+
+
+@jit
+def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max, fx_t, fu_t, dt, steps):
+    out = np.empty((steps + 1, states.shape[0], 2))
     x = states.copy()
     out[0] = x[:, 0:2]
-    zero = np.zeros(2)
+    target = np.zeros(6)
     for k in range(steps):
-        target = np.concatenate([target_p + target_v * (k * dt), target_v, zero])
-        u = encirclement_inputs(x, target, phi_d, r_d, law)
-        x = step(x, u, dt, alpha)
+        target[0:2] = target_p + target_v * (k * dt)
+        target[2:4] = target_v
+        x = advance(x, _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max), fx_t, fu_t)
         out[k + 1] = x[:, 0:2]
     return out, x
+
+
+def _floats(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)

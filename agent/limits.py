@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from agent.dynamics import Drone
+from agent.kernels import jit
 
 SPEED_GAIN = 2.0  # 1/s: how hard the speed limit pulls back; with the lag alpha it is well damped (zeta ~ 0.8)
 
@@ -15,18 +18,22 @@ def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
 
 
-def limit_input(u: np.ndarray, states: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
+@jit
+def limit_input(u, states, v_max, a_max):
     """Cap the component of u (N, 2) along each agent's velocity at SPEED_GAIN (v_max - |v|), so no agent
     speeds up past v_max (braking is never cut), then cap |u| at a_max (the attitude limit)."""
-    v = states[:, 2:4]
-    speed = np.hypot(v[:, 0], v[:, 1])
-    vhat = v / np.maximum(speed, 1e-9)[:, None]
-    along = u[:, 0] * vhat[:, 0] + u[:, 1] * vhat[:, 1]
-    cap = SPEED_GAIN * (v_max - speed)
-    excess = np.where(speed > 1e-9, np.maximum(along - cap, 0.0), 0.0)
-    out = u - excess[:, None] * vhat
-    norm = np.hypot(out[:, 0], out[:, 1])[:, None]
-    return out * np.minimum(1.0, a_max / np.maximum(norm, 1e-12))
+    out = np.empty((u.shape[0], 2))
+    for i in range(u.shape[0]):
+        vx, vy = states[i, 2], states[i, 3]
+        speed = math.hypot(vx, vy)
+        hx, hy = vx / max(speed, 1e-9), vy / max(speed, 1e-9)
+        along = u[i, 0] * hx + u[i, 1] * hy
+        cap = SPEED_GAIN * (v_max - speed)
+        excess = max(along - cap, 0.0) if speed > 1e-9 else 0.0
+        ox, oy = u[i, 0] - excess * hx, u[i, 1] - excess * hy
+        scale = min(1.0, a_max / max(math.hypot(ox, oy), 1e-12))
+        out[i, 0], out[i, 1] = ox * scale, oy * scale
+    return out
 
 
 def limit_one(u: np.ndarray, state: np.ndarray, drone: Drone) -> np.ndarray:

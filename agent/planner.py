@@ -10,12 +10,14 @@ walks into a dead end: it is the exact optimum given the reservations. The base 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 
 from agent.costgrid import BLOCKED, INF, GridGraph, action_costs, actions, backward, cell_costs, final_layer
+from agent.kernels import jit
 
 
 DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
@@ -57,21 +59,20 @@ def footprint_mask(shape: tuple[int, int, int], claims: Sequence[Claim], exclude
     """Layers x cells blocked by others' claims: each claimed cell grown by `radius` cells (Chebyshev), so two
     agents' planned cells are always at least radius + 1 cells apart. With 0.25 m cells and radius 1 that is
     0.5 m between centres, more than the 0.4 m of two 0.2 m agents."""
-    layers, nx, ny = shape
     mask = np.zeros(shape, dtype=bool)
-    offs = np.arange(-radius, radius + 1)
     for c in claims:
-        if c.agent_id == exclude:
-            continue
-        cells = c.cells[:layers]
-        n = np.arange(len(cells))
-        ix = cells[:, 0, None, None] + offs[None, :, None]
-        iy = cells[:, 1, None, None] + offs[None, None, :]
-        ix, iy = np.broadcast_arrays(ix, iy)
-        nn = np.broadcast_to(n[:, None, None], ix.shape)
-        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        mask[nn[ok], ix[ok], iy[ok]] = True
+        if c.agent_id != exclude:
+            _stamp_squares(mask, np.ascontiguousarray(c.cells, dtype=np.int64), int(radius))
     return mask
+
+
+@jit
+def _stamp_squares(mask, cells, radius):
+    layers, nx, ny = mask.shape
+    for n in range(min(layers, cells.shape[0])):
+        for ix in range(max(cells[n, 0] - radius, 0), min(cells[n, 0] + radius + 1, nx)):
+            for iy in range(max(cells[n, 1] - radius, 0), min(cells[n, 1] + radius + 1, ny)):
+                mask[n, ix, iy] = True
 
 
 def plan(
@@ -127,29 +128,54 @@ def extract(
     window; then to the cell nearer the goal in a straight line (of the many equal staircases, the one that
     hugs the straight line, the same one every tick); then by action order (stay, +x, -x, +y, -y). A path
     stops at a dead end by staying."""
-    layers = j.shape[0]
-    padded = np.pad(j, ((0, 0), (1, 1), (1, 1)), constant_values=INF)  # off-grid moves cost inf
+    gx, gy = (-1, -1) if goal is None else (int(goal[0]), int(goal[1]))
+    path = _extract(np.ascontiguousarray(j, dtype=np.float64), int(start[0]), int(start[1]), actions(connectivity),
+                    action_costs(connectivity, j_t, j_s), gx, gy, goal is not None)
+    return None if path.shape[0] == 0 else path
+
+
+@jit
+def _extract(j, sx, sy, moves, costs, gx, gy, has_goal):
+    layers, nx, ny = j.shape
     path = np.empty((layers, 2), dtype=np.int64)
-    path[0] = start
-    moves = actions(connectivity)
-    cost = action_costs(connectivity, j_t, j_s)
+    path[0, 0], path[0, 1] = sx, sy
+    vals = np.empty(len(moves))
+    tied = np.empty(len(moves), dtype=np.int64)
     for n in range(1, layers):
-        cand = path[n - 1] + moves
-        vals = padded[n, cand[:, 0] + 1, cand[:, 1] + 1] + cost
-        best_val = vals.min()
-        if not np.isfinite(best_val):
+        best = np.inf
+        for a in range(len(moves)):
+            cx, cy = path[n - 1, 0] + moves[a, 0], path[n - 1, 1] + moves[a, 1]
+            vals[a] = (j[n, cx, cy] if 0 <= cx < nx and 0 <= cy < ny else np.inf) + costs[a]  # off-grid: inf
+            best = min(best, vals[a])
+        if not np.isfinite(best):
             if n == 1:
-                return None
-            path[n:] = path[n - 1]
+                return np.empty((0, 2), dtype=np.int64)
+            for m in range(n, layers):
+                path[m] = path[n - 1]
             break
-        tied = np.flatnonzero(vals <= best_val + 1e-9)
-        if len(tied) > 1:
-            togo = padded[-1, cand[tied, 0] + 1, cand[tied, 1] + 1]
-            tied = tied[togo <= togo.min() + 1e-9]
-        if goal is not None and len(tied) > 1:
-            line = np.hypot(cand[tied, 0] - goal[0], cand[tied, 1] - goal[1])
-            tied = tied[[int(np.argmin(line))]]
-        path[n] = cand[tied[0]]
+        count = 0
+        for a in range(len(moves)):
+            if vals[a] <= best + 1e-9:
+                tied[count] = a
+                count += 1
+        if count > 1:  # nearer the goal by J at t_f
+            near = np.inf
+            for k in range(count):
+                near = min(near, j[layers - 1, path[n - 1, 0] + moves[tied[k], 0], path[n - 1, 1] + moves[tied[k], 1]])
+            kept = 0
+            for k in range(count):
+                if j[layers - 1, path[n - 1, 0] + moves[tied[k], 0], path[n - 1, 1] + moves[tied[k], 1]] <= near + 1e-9:
+                    tied[kept] = tied[k]
+                    kept += 1
+            count = kept
+        if has_goal and count > 1:  # nearer the goal in a straight line, the first of equals
+            first, line = tied[0], np.inf
+            for k in range(count):
+                d = math.hypot(path[n - 1, 0] + moves[tied[k], 0] - gx, path[n - 1, 1] + moves[tied[k], 1] - gy)
+                if d < line:
+                    first, line = tied[k], d
+            tied[0] = first
+        path[n, 0], path[n, 1] = path[n - 1, 0] + moves[tied[0], 0], path[n - 1, 1] + moves[tied[0], 1]
     return path
 
 

@@ -5,22 +5,183 @@ own cell; its derivatives give the reference position, velocity and acceleration
 through the lag, and the LQR corrects the agent towards the path: u = a_ref + j_ref / alpha + K (x - x_ref).
 The plan is redone every control tick, so only the start of the spline is ever flown; anchoring it to the
 cell rather than to the agent keeps the position feedback alive, so tracking errors do not accumulate.
+
+The spline is scipy's `CubicSpline(times, waypoints, bc_type="not-a-knot")` evaluated by scipy's `PPoly`,
+done in a compiled kernel with scipy's operations in scipy's order (the tridiagonal solve is LAPACK's dgtsv,
+transcribed), so it gives scipy's numbers to the bit for four or more waypoints (tests/test_kernels.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+
+from agent.kernels import jit
 
 
 def spline_reference(waypoints: np.ndarray, dt_layer: float, t: float) -> tuple[np.ndarray, np.ndarray]:
     """Reference [x, y, vx, vy, ax, ay] and jerk (2,) at time t on the (not-a-knot) cubic spline through
-    `waypoints` (L, 2), the planned cell centres at layers 0..L-1 (layer 0: the agent's own cell)."""
-    pts = np.asarray(waypoints, dtype=float)
-    times = dt_layer * np.arange(len(pts))
-    spline = CubicSpline(times, pts, axis=0, bc_type="not-a-knot")
-    ref = np.concatenate([spline(t), spline(t, 1), spline(t, 2)])
-    return ref, spline(t, 3)
+    `waypoints` (L, 2), L >= 2, the planned cell centres at layers 0..L-1 (layer 0: the agent's own cell)."""
+    pts = np.ascontiguousarray(waypoints, dtype=np.float64)
+    if pts.ndim != 2 or len(pts) < 2:
+        raise ValueError(f"a spline needs at least two waypoints (L, 2), got shape {pts.shape}")
+    d = _spline_derivatives(pts, float(dt_layer), float(t))
+    return np.concatenate([d[0], d[1], d[2]]), d[3]
+
+
+@jit
+def _spline_derivatives(y, dt, t):
+    """Rows: the spline's value and its first three derivatives at t."""
+    n = y.shape[0]
+    x = np.empty(n)
+    for i in range(n):
+        x[i] = dt * i
+    dx = x[1:] - x[:-1]
+    slope = np.empty((n - 1, y.shape[1]))
+    for i in range(n - 1):
+        slope[i] = (y[i + 1] - y[i]) / dx[i]
+    s = _not_a_knot_slopes(x, dx, slope) if n > 3 else (_parabola_slopes(dx, slope) if n == 3 else _line_slopes(slope))
+    i = _interval(x, t)
+    h = (s[i] + s[i + 1] - 2 * slope[i]) / dx[i]
+    c = np.empty((4, y.shape[1]))  # PPoly's coefficients of segment i, highest power first
+    c[0] = h / dx[i]
+    c[1] = (slope[i] - s[i]) / dx[i] - h
+    c[2] = s[i]
+    c[3] = y[i]
+    out = np.empty((4, y.shape[1]))
+    for nu in range(4):
+        for col in range(y.shape[1]):
+            out[nu, col] = _poly_derivative(c[:, col], t - x[i], nu)
+    return out
+
+
+@jit
+def _not_a_knot_slopes(x, dx, slope):
+    """The slopes at the knots: scipy's banded system for not-a-knot ends, solved as LAPACK's dgtsv does."""
+    n = x.shape[0]
+    diag, upper, lower = np.empty(n), np.empty(n - 1), np.empty(n - 1)
+    b = np.empty((n, slope.shape[1]))
+    for i in range(1, n - 1):
+        diag[i] = 2 * (dx[i - 1] + dx[i])
+        upper[i] = dx[i - 1]
+        lower[i - 1] = dx[i]
+        b[i] = 3 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
+    diag[0], upper[0] = dx[1], x[2] - x[0]
+    d = x[2] - x[0]
+    b[0] = ((dx[0] + 2 * d) * dx[1] * slope[0] + (dx[0] * dx[0]) * slope[1]) / d
+    diag[n - 1], lower[n - 2] = dx[n - 3], x[n - 1] - x[n - 3]
+    d = x[n - 1] - x[n - 3]
+    b[n - 1] = ((dx[n - 2] * dx[n - 2]) * slope[n - 3] + (2 * d + dx[n - 2]) * dx[n - 3] * slope[n - 2]) / d
+    _tridiagonal_solve(lower, diag, upper, b)
+    return b
+
+
+@jit
+def _line_slopes(slope):
+    """Two waypoints: scipy turns not-a-knot into a first-derivative condition at both ends (a straight line)."""
+    n = 2
+    diag, upper, lower = np.ones(n), np.zeros(n - 1), np.zeros(n - 1)
+    b = np.empty((n, slope.shape[1]))
+    b[0], b[1] = slope[0], slope[0]
+    _tridiagonal_solve(lower, diag, upper, b)
+    return b
+
+
+@jit
+def _parabola_slopes(dx, slope):
+    """Three waypoints: the parabola through them (scipy solves this 3 x 3 system by LU; so do we, so here the
+    bits may differ from scipy's in the last place)."""
+    a = np.zeros((3, 3))
+    a[0, 0] = a[0, 1] = 1.0
+    a[1, 0], a[1, 1], a[1, 2] = dx[1], 2 * (dx[0] + dx[1]), dx[0]
+    a[2, 1] = a[2, 2] = 1.0
+    b = np.empty((3, slope.shape[1]))
+    b[0] = 2 * slope[0]
+    b[1] = 3 * (dx[0] * slope[1] + dx[1] * slope[0])
+    b[2] = 2 * slope[1]
+    for k in range(3):  # Gaussian elimination with partial pivoting
+        p = k
+        for r in range(k + 1, 3):
+            if abs(a[r, k]) > abs(a[p, k]):
+                p = r
+        for col in range(3):
+            a[k, col], a[p, col] = a[p, col], a[k, col]
+        for col in range(b.shape[1]):
+            b[k, col], b[p, col] = b[p, col], b[k, col]
+        for r in range(k + 1, 3):
+            f = a[r, k] / a[k, k]
+            a[r, k:] -= f * a[k, k:]
+            b[r] -= f * b[k]
+    for k in range(2, -1, -1):
+        for r in range(k + 1, 3):
+            b[k] -= a[k, r] * b[r]
+        b[k] /= a[k, k]
+    return b
+
+
+@jit
+def _tridiagonal_solve(dl, d, du, b):
+    """LAPACK's dgtsv (Gaussian elimination with partial pivoting), in place: b becomes the solution."""
+    n, nrhs = b.shape
+    for i in range(n - 1):
+        if abs(d[i]) >= abs(dl[i]):  # no row interchange
+            fact = dl[i] / d[i]
+            d[i + 1] = d[i + 1] - fact * du[i]
+            for j in range(nrhs):
+                b[i + 1, j] = b[i + 1, j] - fact * b[i, j]
+            dl[i] = 0.0
+        else:  # interchange rows i and i + 1
+            fact = d[i] / dl[i]
+            d[i] = dl[i]
+            temp = d[i + 1]
+            d[i + 1] = du[i] - fact * temp
+            if i < n - 2:
+                dl[i] = du[i + 1]
+                du[i + 1] = -fact * dl[i]
+            du[i] = temp
+            for j in range(nrhs):
+                temp = b[i, j]
+                b[i, j] = b[i + 1, j]
+                b[i + 1, j] = temp - fact * b[i + 1, j]
+    for j in range(nrhs):
+        b[n - 1, j] = b[n - 1, j] / d[n - 1]
+        if n > 1:
+            b[n - 2, j] = (b[n - 2, j] - du[n - 2] * b[n - 1, j]) / d[n - 2]
+        for i in range(n - 3, -1, -1):
+            b[i, j] = (b[i, j] - du[i] * b[i + 1, j] - dl[i] * b[i + 2, j]) / d[i]
+
+
+@jit
+def _interval(x, t):
+    """PPoly's segment for t: x[i] <= t < x[i + 1], the last one at the end, the end ones beyond."""
+    n = x.shape[0]
+    if t < x[0]:
+        return 0
+    if t >= x[n - 1]:
+        return n - 2
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if t < x[mid]:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
+@jit
+def _poly_derivative(c, s, nu):
+    """PPoly's evaluation of the nu-th derivative of sum_k c[3 - k] s^k (scipy's evaluate_poly1)."""
+    res, z = 0.0, 1.0
+    for kp in range(4):
+        if kp < nu:
+            continue
+        prefactor = 1.0
+        for k in range(kp, kp - nu, -1):
+            prefactor *= k
+        res = res + c[3 - kp] * z * prefactor
+        if kp < 3:
+            z *= s
+    return res
 
 
 def tracking_input(state: np.ndarray, ref: np.ndarray, jerk: np.ndarray, gain: np.ndarray, alpha: float) -> np.ndarray:

@@ -5,6 +5,7 @@ import numpy as np
 
 from agent import costgrid as cg
 from agent.planner import extract
+from tests import numpy_reference as ref
 
 
 def brute_force(blocked, j_final, j_t, j_s, connectivity=4):
@@ -108,7 +109,7 @@ def bellman_ford(free, seeds, w_axis, w_diag):
     dist = np.where(seeds, 0.0, np.inf)
     passable = free | seeds
     while True:
-        new = np.minimum(dist, np.minimum(cg.shifted_min(dist) + w_axis, cg.shifted_min_diagonal(dist) + w_diag))
+        new = np.minimum(dist, np.minimum(ref.shifted_min(dist) + w_axis, ref.shifted_min_diagonal(dist) + w_diag))
         new[~passable] = np.inf
         if np.array_equal(new, dist):
             return dist

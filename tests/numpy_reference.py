@@ -1,0 +1,291 @@
+"""The plain numpy/scipy transcription of the planner's and the prediction's hot path, as it was before the
+compiled kernels (main at e4fa00d): the reference the kernels in agent/ are pinned to (tests/test_kernels.py).
+
+Each function has the signature of the agent/ function of the same name, so a test can swap it in.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions, cell_costs
+from agent.dynamics import discrete_model
+from agent.limits import SPEED_GAIN
+
+
+# --- agent/costgrid.py -------------------------------------------------------------------------------------
+
+def occupancy(grid, centers, radii, inflate):
+    nx, ny = grid.shape
+    layers = centers.shape[0]
+    blocked = np.zeros((layers, nx, ny), dtype=bool)
+    xs, ys = grid.centers()
+    wall_x = (xs < inflate) | (xs > grid.width - inflate)
+    wall_y = (ys < inflate) | (ys > grid.height - inflate)
+    blocked |= wall_x[None, :, None] | wall_y[None, None, :]
+    m = centers.shape[1]
+    if m == 0:
+        return blocked
+    still = np.all(centers == centers[0:1], axis=(0, 2))
+    if still.any() and layers > 1:
+        blocked |= occupancy(grid, centers[0:1, still], radii[still], inflate)[0]
+        if still.all():
+            return blocked
+        centers, radii = centers[:, ~still], radii[~still]
+    reach = radii + inflate
+    half = int(math.ceil(float(reach.max()) / grid.cell)) + 1
+    offs = np.arange(-half, half + 1)
+    base = np.floor(centers / grid.cell).astype(np.int64)
+    ix = base[..., 0, None, None] + offs[None, None, :, None]
+    iy = base[..., 1, None, None] + offs[None, None, None, :]
+    dx = (ix + 0.5) * grid.cell - centers[..., 0, None, None]
+    dy = (iy + 0.5) * grid.cell - centers[..., 1, None, None]
+    inside = dx * dx + dy * dy < (reach * reach)[None, :, None, None]
+    valid = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+    hit = inside & valid
+    layer = np.broadcast_to(np.arange(layers)[:, None, None, None], hit.shape)
+    ixb = np.broadcast_to(ix, hit.shape)
+    iyb = np.broadcast_to(iy, hit.shape)
+    blocked[layer[hit], ixb[hit], iyb[hit]] = True
+    return blocked
+
+
+def shifted_min(a):
+    out = np.full_like(a, INF)
+    np.minimum(out[..., 1:, :], a[..., :-1, :], out=out[..., 1:, :])
+    np.minimum(out[..., :-1, :], a[..., 1:, :], out=out[..., :-1, :])
+    np.minimum(out[..., :, 1:], a[..., :, :-1], out=out[..., :, 1:])
+    np.minimum(out[..., :, :-1], a[..., :, 1:], out=out[..., :, :-1])
+    return out
+
+
+def shifted_min_diagonal(a):
+    out = np.full_like(a, INF)
+    np.minimum(out[..., 1:, 1:], a[..., :-1, :-1], out=out[..., 1:, 1:])
+    np.minimum(out[..., :-1, :-1], a[..., 1:, 1:], out=out[..., :-1, :-1])
+    np.minimum(out[..., 1:, :-1], a[..., :-1, 1:], out=out[..., 1:, :-1])
+    np.minimum(out[..., :-1, 1:], a[..., 1:, :-1], out=out[..., :-1, 1:])
+    return out
+
+
+def _grid_edges(passable, w_axis, w_diag):
+    nx, ny = passable.shape
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, wts = [], [], []
+    for dx, dy, wt in ((1, 0, w_axis), (0, 1, w_axis), (1, 1, w_diag), (1, -1, w_diag)):
+        a = passable[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)]
+        b = passable[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None]
+        both = a & b
+        src = idx[max(-dx, 0): nx - max(dx, 0), max(-dy, 0): ny - max(dy, 0)][both]
+        dst = idx[max(dx, 0): nx + min(dx, 0) or None, max(dy, 0): ny + min(dy, 0) or None][both]
+        rows += [src, dst]
+        cols += [dst, src]
+        wts += [np.full(len(src), wt)] * 2
+    return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
+
+
+def weighted_wavefront(free, seeds, w_axis, w_diag):
+    passable = free | seeds
+    sources = np.flatnonzero(seeds)
+    if len(sources) == 0:
+        return np.full(passable.shape, INF)
+    dist = dijkstra(_grid_edges(passable, w_axis, w_diag), directed=False, indices=sources, min_only=True)
+    return dist.reshape(passable.shape)
+
+
+def wavefront(free, seeds):
+    dist = np.full(free.shape, INF)
+    frontier = seeds.copy()
+    passable = free | seeds
+    visited = frontier.copy()
+    level = 0
+    while frontier.any():
+        dist[frontier] = level
+        grown = np.zeros_like(frontier)
+        grown[1:, :] |= frontier[:-1, :]
+        grown[:-1, :] |= frontier[1:, :]
+        grown[:, 1:] |= frontier[:, :-1]
+        grown[:, :-1] |= frontier[:, 1:]
+        frontier = grown & passable & ~visited
+        visited |= frontier
+        level += 1
+    return dist
+
+
+def backward(j_final, cost, j_t, j_s, connectivity=4):
+    layers = cost.shape[0]
+    j = np.empty(cost.shape)
+    j[-1] = j_final + cost[-1]
+    for n in range(layers - 2, -1, -1):
+        nxt = j[n + 1]
+        layer = np.minimum(nxt + j_t, shifted_min(nxt) + (j_s + j_t))
+        if connectivity == 8:
+            np.minimum(layer, shifted_min_diagonal(nxt) + (SQRT2 * j_s + j_t), out=layer)
+        j[n] = layer + cost[n]
+    return j
+
+
+def final_layer(free, goal, j_t, j_s, connectivity=4):
+    if connectivity == 4:
+        return wavefront(free, goal) * (j_s + j_t)
+    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
+
+
+# --- agent/planner.py --------------------------------------------------------------------------------------
+
+def footprint_mask(shape, claims, exclude, radius):
+    layers, nx, ny = shape
+    mask = np.zeros(shape, dtype=bool)
+    offs = np.arange(-radius, radius + 1)
+    for c in claims:
+        if c.agent_id == exclude:
+            continue
+        cells = c.cells[:layers]
+        n = np.arange(len(cells))
+        ix = cells[:, 0, None, None] + offs[None, :, None]
+        iy = cells[:, 1, None, None] + offs[None, None, :]
+        ix, iy = np.broadcast_arrays(ix, iy)
+        nn = np.broadcast_to(n[:, None, None], ix.shape)
+        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        mask[nn[ok], ix[ok], iy[ok]] = True
+    return mask
+
+
+def plan(cost, reserved, start, goal, j_t=1.0, j_s=1.0, connectivity=4, graph=None):
+    # graph: the shared scipy grid graph of the agent's plan, which gave the same distances as a fresh one
+    from agent.planner import DETOUR_PENALTY
+
+    if cost.dtype == bool:
+        cost = cell_costs(cost)
+    occupied = np.where(reserved, INF, cost)
+    occupied[0] = 0.0
+    goal_mask = np.zeros(cost.shape[1:], dtype=bool)
+    goal_mask[goal] = True
+    free = cost[-1] < BLOCKED
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
+    if not np.isfinite(j_final[tuple(start)]):
+        through = final_layer(free, goal_mask, j_t, j_s, connectivity)
+        if not np.isfinite(through[free]).any():
+            through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
+        j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
+    j = backward(j_final, occupied, j_t, j_s, connectivity)
+    return extract(j, start, j_t, j_s, goal, connectivity)
+
+
+def extract(j, start, j_t, j_s, goal=None, connectivity=4):
+    layers = j.shape[0]
+    padded = np.pad(j, ((0, 0), (1, 1), (1, 1)), constant_values=INF)
+    path = np.empty((layers, 2), dtype=np.int64)
+    path[0] = start
+    moves = actions(connectivity)
+    cost = action_costs(connectivity, j_t, j_s)
+    for n in range(1, layers):
+        cand = path[n - 1] + moves
+        vals = padded[n, cand[:, 0] + 1, cand[:, 1] + 1] + cost
+        best_val = vals.min()
+        if not np.isfinite(best_val):
+            if n == 1:
+                return None
+            path[n:] = path[n - 1]
+            break
+        tied = np.flatnonzero(vals <= best_val + 1e-9)
+        if len(tied) > 1:
+            togo = padded[-1, cand[tied, 0] + 1, cand[tied, 1] + 1]
+            tied = tied[togo <= togo.min() + 1e-9]
+        if goal is not None and len(tied) > 1:
+            line = np.hypot(cand[tied, 0] - goal[0], cand[tied, 1] - goal[1])
+            tied = tied[[int(np.argmin(line))]]
+        path[n] = cand[tied[0]]
+    return path
+
+
+# --- agent/tracking.py -------------------------------------------------------------------------------------
+
+def spline_reference(waypoints, dt_layer, t):
+    pts = np.asarray(waypoints, dtype=float)
+    times = dt_layer * np.arange(len(pts))
+    spline = CubicSpline(times, pts, axis=0, bc_type="not-a-knot")
+    ref = np.concatenate([spline(t), spline(t, 1), spline(t, 2)])
+    return ref, spline(t, 3)
+
+
+# --- agent/limits.py, agent/dynamics.py, agent/encircle.py --------------------------------------------------
+
+def limit_input(u, states, v_max, a_max):
+    v = states[:, 2:4]
+    speed = np.hypot(v[:, 0], v[:, 1])
+    vhat = v / np.maximum(speed, 1e-9)[:, None]
+    along = u[:, 0] * vhat[:, 0] + u[:, 1] * vhat[:, 1]
+    cap = SPEED_GAIN * (v_max - speed)
+    excess = np.where(speed > 1e-9, np.maximum(along - cap, 0.0), 0.0)
+    out = u - excess[:, None] * vhat
+    norm = np.hypot(out[:, 0], out[:, 1])[:, None]
+    return out * np.minimum(1.0, a_max / np.maximum(norm, 1e-12))
+
+
+def step(states, u, dt=0.1, alpha=5.5759):
+    fx, fu = discrete_model(dt, alpha)
+    return states @ fx.T + u @ fu.T
+
+
+def wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
+    rel = states - target
+    px, py, vx, vy, ax, ay = rel.T
+    r = np.maximum(np.hypot(px, py), 1e-6)
+    phi = np.arctan2(py, px)
+    rdot = (px * vx + py * vy) / r
+    r2 = r**2
+    phidot = (px * vy - py * vx) / r2
+    rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot**2 / r
+    phiddot = (px * ay - py * ax) / r2 - 2 * rdot * phidot / r
+    dphi = wrap(phi - phi_d)
+    if math.isfinite(arc_sat):
+        dphi = np.clip(r * dphi, -arc_sat, arc_sat) / r
+    e = np.empty((len(r), 6))
+    e[:, 0] = r - r_d
+    e[:, 1] = r * dphi
+    e[:, 2] = rdot
+    e[:, 3] = rdot * dphi + r * phidot
+    e[:, 4] = rddot
+    e[:, 5] = rddot * dphi + 2 * rdot * phidot + r * phiddot
+    return e, phi
+
+
+def polar_inputs(e, phi, k_self, k_other):
+    total = e.sum(axis=0)
+    u_polar = e @ k_self.T + (total[None, :] - e) @ k_other.T
+    c, s = np.cos(phi), np.sin(phi)
+    u = np.empty_like(u_polar)
+    u[:, 0] = c * u_polar[:, 0] - s * u_polar[:, 1]
+    u[:, 1] = s * u_polar[:, 0] + c * u_polar[:, 1]
+    return u
+
+
+def encirclement_inputs(states, target, phi_d, r_d, law):
+    e, phi = polar_errors(states, target, phi_d, r_d, law.arc_sat)
+    u = polar_inputs(e, phi, law.k_self, law.k_other) + target[4:6]
+    return limit_input(u, states, law.drone.v_max, law.drone.a_max)
+
+
+def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps):
+    dt, alpha = law.drone.dt, law.drone.alpha
+    out = np.empty((steps + 1, len(states), 2))
+    x = states.copy()
+    out[0] = x[:, 0:2]
+    zero = np.zeros(2)
+    for k in range(steps):
+        target = np.concatenate([target_p + target_v * (k * dt), target_v, zero])
+        u = encirclement_inputs(x, target, phi_d, r_d, law)
+        x = step(x, u, dt, alpha)
+        out[k + 1] = x[:, 0:2]
+    return out, x
+

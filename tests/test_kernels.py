@@ -1,0 +1,160 @@
+"""The compiled kernels of agent/ against the numpy/scipy transcription they replaced (tests/numpy_reference.py).
+
+Equality is to the bit everywhere the kernel does the reference's operations in the reference's order: the
+occupancy, both wavefronts (every correct Dijkstra sums the same steps), the backward pass (a min/plus DP: a
+minimum then a sum is the sum then the minimum), the forward search, the footprints, the polar errors, the
+limits, and the spline through four or more waypoints (scipy's banded solve is LAPACK's dgtsv, transcribed).
+The small matrix products (joint gain, drone model) go to BLAS in both, by the same call, and agree to the bit
+here too. One exception: the spline through exactly three waypoints, where scipy solves a 3 x 3 system by LU
+and the kernel by its own elimination: there, 1e-9 relative.
+"""
+
+import numpy as np
+import pytest
+
+from agent import costgrid as cg
+from agent import avoidance, dynamics, encircle, hunter, limits, planner, tracking
+from agent.dynamics import Drone
+from agent.hunter import ForecastCache, Hunter
+from agent.lqr import EncirclementWeights
+from agent.params import Params
+from agent.planner import Claim
+from coordinator.table import ReservationTable
+from tests import numpy_reference as ref
+from world import sim as world_sim
+from world.generator import generate
+from world.sim import Simulator
+
+
+def same(a, b):
+    """Equal to the bit, None for None, tuples item by item."""
+    if a is None or b is None:
+        return a is None and b is None
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return np.asarray(a).shape == np.asarray(b).shape and np.array_equal(a, b)
+
+
+def arena_layers(rng, m, layers=16):
+    """Obstacles of a generated-looking arena over the planner's layers: about half of them moving."""
+    p0 = rng.uniform(0, 15, (m, 2))
+    v = rng.normal(size=(m, 2)) * 0.5 * (rng.random((m, 1)) < 0.5)
+    return p0[None] + 0.2 * np.arange(layers)[:, None, None] * v[None], rng.uniform(0.2, 0.8, m)
+
+
+def test_grid_kernels_equal_the_reference_to_the_bit():
+    rng = np.random.default_rng(0)
+    grid = cg.Grid(15.0, 15.0, 0.25)
+    for trial in range(40):
+        centers, radii = arena_layers(rng, int(rng.integers(0, 60)))
+        hard, soft = cg.occupancy(grid, centers, radii, 0.25), cg.occupancy(grid, centers, radii, 0.4)
+        assert same(hard, ref.occupancy(grid, centers, radii, 0.25))
+        assert same(soft, ref.occupancy(grid, centers, radii, 0.4))
+        cost = cg.cell_costs(hard, soft, 2.0, cg.BLOCKED)
+        free = cost[-1] < cg.BLOCKED
+        seeds = np.zeros_like(free)
+        seeds[tuple(rng.integers(0, 60, (2, 1 + trial % 3)))] = True  # one to three seeds
+        assert same(cg.wavefront(free, seeds), ref.wavefront(free, seeds))
+        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2), ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2))
+        j_s, j_t = (1.0, 1.0) if trial % 2 else (0.7, 1.3)
+        for conn in (4, 8):
+            j_final = ref.final_layer(free, seeds, j_t, j_s, conn)
+            j = cg.backward(j_final, cost, j_t, j_s, conn)
+            assert same(j, ref.backward(j_final, cost, j_t, j_s, conn))
+            start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
+            assert same(planner.extract(j, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
+            assert same(planner.extract(j, start, j_t, j_s, None, conn), ref.extract(j, start, j_t, j_s, None, conn))
+
+
+def test_plans_and_footprints_equal_the_reference_to_the_bit():
+    rng = np.random.default_rng(1)
+    grid = cg.Grid(15.0, 15.0, 0.25)
+    for trial in range(30):
+        centers, radii = arena_layers(rng, 50)
+        cost = cg.cell_costs(cg.occupancy(grid, centers, radii, 0.25), cg.occupancy(grid, centers, radii, 0.4), 2.0, cg.BLOCKED)
+        walks = np.cumsum(rng.integers(-1, 2, (5, 16, 2)), axis=1) + rng.integers(0, 60, (5, 1, 2))
+        claims = [Claim(i, (1, i), np.clip(w, -2, 61)) for i, w in enumerate(walks)]  # some cells off the grid
+        for radius in (0, 1, 2):
+            assert same(planner.footprint_mask(cost.shape, claims, 2, radius), ref.footprint_mask(cost.shape, claims, 2, radius))
+        reserved = ref.footprint_mask(cost.shape, claims, 0, 1)
+        start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
+        for conn in (4, 8):
+            graph = cg.GridGraph(cost[-1] < cg.BLOCKED, 2.0, 1 + cg.SQRT2) if conn == 8 else None
+            assert same(planner.plan(cost, reserved, start, goal, 1.0, 1.0, conn, graph), ref.plan(cost, reserved, start, goal, 1.0, 1.0, conn))
+
+
+def test_encirclement_kernels_equal_the_reference_to_the_bit():
+    rng = np.random.default_rng(2)
+    for trial in range(60):
+        n = int(rng.integers(1, 13))
+        law = encircle.EncirclementLaw.build(n, EncirclementWeights(), Drone(dt=(0.1, 0.2)[trial % 2]))
+        x = rng.normal(size=(n, 6)) * [4, 4, 1, 1, 1, 1] + [7, 7, 0, 0, 0, 0]
+        target = np.concatenate([rng.uniform(3, 12, 2), rng.normal(size=2) * 0.5, np.zeros(2)])
+        phi_d = encircle.slot_angles(n)[rng.permutation(n)]
+        for arc_sat in (law.arc_sat, np.inf):
+            assert same(encircle.polar_errors(x, target, phi_d, 1.0, arc_sat), ref.polar_errors(x, target, phi_d, 1.0, arc_sat))
+        e, phi = ref.polar_errors(x, target, phi_d, 1.0, law.arc_sat)
+        assert same(encircle.polar_inputs(e, phi, law.k_self, law.k_other), ref.polar_inputs(e, phi, law.k_self, law.k_other))
+        assert same(encircle.encirclement_inputs(x, target, phi_d, 1.0, law), ref.encirclement_inputs(x, target, phi_d, 1.0, law))
+        args = (x, target[0:2], target[2:4], phi_d, 1.0, law, 15)
+        assert same(encircle.predict_encirclement(*args), ref.predict_encirclement(*args))
+        u = rng.normal(size=(n, 2)) * 3
+        assert same(limits.limit_input(u, x, 1.5, 2.5), ref.limit_input(u, x, 1.5, 2.5))
+        assert same(dynamics.step(x, u, 0.1), ref.step(x, u, 0.1))
+        assert same(dynamics.step(x[0], u[0], 0.2), ref.step(x[0], u[0], 0.2))
+        assert same(encircle.wrap(phi * 7), ref.wrap(phi * 7))
+
+
+def test_the_spline_equals_scipys():
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        n = int(rng.integers(2, 20))
+        cells = np.cumsum(rng.integers(-1, 2, (n, 2)), axis=0) + 30
+        pts = (cells + 0.5) * 0.25 if trial % 2 else rng.normal(size=(n, 2)) * 3
+        dt = (0.2, 0.1, 0.25, 0.3)[trial % 4]
+        for t in (0.0, 0.05, 1.5 * dt, dt * (n - 1), dt * n + 0.1, -0.1):
+            got, want = tracking.spline_reference(pts, dt, t), ref.spline_reference(pts, dt, t)
+            if n == 3:  # scipy's LU against our elimination
+                assert all(np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max()) for a, b in zip(got, want))
+            else:
+                assert same(got, want), (n, dt, t)
+    with pytest.raises(ValueError):
+        tracking.spline_reference(np.zeros((1, 2)), 0.2, 0.0)
+
+
+REFERENCE = {  # where the hot path looks each function up, and the reference to swap in
+    (cg, "occupancy"): ref.occupancy, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
+    (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
+    (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
+    (avoidance, "step"): ref.step, (world_sim, "step"): ref.step,
+}
+
+
+def record(kind, m, seed, ticks):
+    """Per tick: every agent's setpoint (mode, roll, pitch) and path, and the forecast's cost grid."""
+    sim = Simulator(generate(kind, m, 5, seed))
+    cache, table = ForecastCache(), ReservationTable()
+    world = sim.state()
+    hunters = [Hunter(int(a), Params(), cache) for a in world.agent_ids]
+    out = []
+    for _ in range(ticks):
+        intents = sorted(((h, h.prepare(world)) for h in hunters), key=lambda hi: hi[1].priority)
+        actions = {h.agent_id: h.act(world, i, table) for h, i in intents}
+        fc = cache._value
+        out.append(([(a.setpoint.mode, a.setpoint.roll, a.setpoint.pitch, a.path) for _, a in sorted(actions.items())],
+                    None if fc is None or fc._cost is None else fc._cost))
+        world = sim.step({k: a.setpoint for k, a in actions.items()})
+    return out
+
+
+@pytest.mark.parametrize("kind, seed", [("static", 3), ("moving", 6)])
+def test_episodes_equal_the_reference_tick_by_tick(kind, seed, monkeypatch):
+    fast = record(kind, 50, seed, 70)
+    for (module, name), function in REFERENCE.items():
+        monkeypatch.setattr(module, name, function)
+    slow = record(kind, 50, seed, 70)
+    assert sum(mode == "plan" for tick, _ in fast for mode, *_ in tick) > 50  # the planner was exercised
+    for k, ((agents_f, cost_f), (agents_s, cost_s)) in enumerate(zip(fast, slow)):
+        assert same(cost_f, cost_s), k
+        for a, b in zip(agents_f, agents_s):
+            assert a[:3] == b[:3] and same(a[3], b[3]), (k, a[:3], b[:3])
