@@ -175,3 +175,18 @@ def test_plot_into_a_file_is_refused(tmp_path, capsys):
     f.write_text("x")
     assert main(["bench", "--plot", str(f)]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_local_dask_cluster_gives_the_same_rows(small_bench, tmp_path):
+    assert main(SMALL + ["--workers", "2", "--dask", "local", "--json", str(tmp_path / "d.json")]) == 0
+    assert _without_wall_time(_rows(tmp_path / "d.json")) == _without_wall_time(_rows(small_bench / "a.json"))
+
+
+def test_an_unreachable_dask_scheduler_is_one_error_line(capsys):
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(SMALL + ["--episodes", "1", "--dask", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("hunt: error: --dask: cannot reach the scheduler at tcp://127.0.0.1:9")

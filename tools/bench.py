@@ -2,8 +2,10 @@
 
 A cell is (scenario kind, obstacle count, method). Episode k of every cell of a kind and count uses the scenario
 `generate(kind, count, 5, seed + k, min_gap)`, so both methods fly exactly the same arenas. This module reads
-the flags, lists the episodes and runs them in worker processes; tools/bench_report.py turns their summaries
-into rows, tables and plots.
+the flags, lists the episodes and runs them in local worker processes, or on a Dask cluster (`--dask`: every
+worker needs this project installed; with --plot, failed episodes are drawn on the worker's disk);
+tools/bench_report.py turns their summaries into rows, tables and plots. An episode is seeded, so the rows do
+not depend on where it ran.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default="mpc,orca", metavar="LIST", help="mpc, orca or both (default mpc,orca)")
     p.add_argument("--seed", default="0", metavar="S", help="episode k uses scenario seed S + k (default 0)")
     p.add_argument("--workers", default=None, metavar="W", help="worker processes (default: all cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the episodes on a Dask cluster: a scheduler's address (tcp://HOST:8786) or 'local' (a "
+                        "local cluster of --workers processes); needs pip install -e '.[cluster]'")
     p.add_argument("--min-gap", default=None, metavar="METRES",
                    help="generator's least gap between obstacles; 'none' lets them overlap (the hard set); default: the generator's (0.0)")
     p.add_argument("--scenario-file", nargs="+", default=[], metavar="F", help="bench these TOML scenarios instead (one episode each)")
@@ -121,6 +126,8 @@ def plan(args) -> tuple[list[dict], dict]:
                 min_gap = -1.0
             if not (math.isfinite(min_gap) and min_gap >= 0):
                 raise BenchError(f"--min-gap: expected a number >= 0 or 'none', got {args.min_gap!r}")
+    if args.dask is not None:
+        _dask_installed()
     for flag in ("json", "csv", "log"):
         if getattr(args, flag):
             _writable_file(getattr(args, flag), f"--{flag}")
@@ -145,7 +152,14 @@ def plan(args) -> tuple[list[dict], dict]:
         j.update(min_gap="n/a" if j["file"] else min_gap, overrides=overrides, plot=args.plot)
     # the slow ones first, so the last minutes are not one long episode on one core
     jobs.sort(key=lambda j: (j["method"] != "mpc", j["kind"] != "moving", -j["obstacles"], j["seed"]))
-    return jobs, dict(methods=methods, workers=max(1, min(workers, len(jobs))), min_gap=min_gap)
+    return jobs, dict(methods=methods, workers=max(1, min(workers, len(jobs))), min_gap=min_gap, dask=args.dask)
+
+
+def _dask_installed() -> None:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise BenchError("--dask needs Dask distributed: pip install -e '.[cluster]'") from None
 
 
 def scenario_of(job: dict):
@@ -194,8 +208,10 @@ def _clock(seconds: float) -> str:
     return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
 
 
-def execute(jobs: list[dict], workers: int, progress=None) -> tuple[list[dict], bool]:
+def execute(jobs: list[dict], workers: int, progress=None, dask: str | None = None) -> tuple[list[dict], bool]:
     """Run the episodes, `progress.update(1)` after each; returns (summaries of those that finished, interrupted)."""
+    if dask is not None:
+        return _execute_dask(jobs, workers, progress, dask)
     done: list[dict] = []
     if workers <= 1:
         try:
@@ -227,6 +243,39 @@ def execute(jobs: list[dict], workers: int, progress=None) -> tuple[list[dict], 
     return done, False
 
 
+def _execute_dask(jobs: list[dict], workers: int, progress, address: str) -> tuple[list[dict], bool]:
+    """The episodes as Dask tasks, on the scheduler at `address` or on a local cluster of `workers` processes
+    (one thread each: an episode is single-threaded numpy). A worker that dies has its episodes rerun elsewhere."""
+    import logging
+
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if address == "local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    try:
+        try:
+            client = Client(cluster if cluster is not None else address)  # waits distributed.comm.timeouts.connect
+        except (OSError, ValueError) as exc:  # no scheduler there, or not an address
+            raise BenchError(f"--dask: cannot reach the scheduler at {address}: {exc}") from None
+        done: list[dict] = []
+        with client:
+            futures = client.map(run_episode, jobs, pure=False)
+            try:
+                for future in as_completed(futures):
+                    done.append(future.result())
+                    if progress is not None:
+                        progress.update(1)
+            except KeyboardInterrupt:
+                client.cancel(futures)
+                return done, True
+        return done, False
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
 def run(args) -> int:
     from world.scenario import ScenarioError
 
@@ -236,9 +285,15 @@ def run(args) -> int:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return 2
     started = time.monotonic()
-    print(f"hunt bench: {len(jobs)} episodes on {info['workers']} worker processes", file=sys.stderr)
+    where = f"the Dask cluster at {info['dask']}" if info["dask"] not in (None, "local") else f"{info['workers']} worker processes"
+    print(f"hunt bench: {len(jobs)} episodes on {where}{' (a local Dask cluster)' if info['dask'] == 'local' else ''}", file=sys.stderr)
     progress = progress_bar(len(jobs))
-    summaries, interrupted = execute(jobs, info["workers"], progress)
+    try:
+        summaries, interrupted = execute(jobs, info["workers"], progress, info["dask"])
+    except BenchError as exc:
+        progress.close()
+        print(f"hunt: error: {exc}", file=sys.stderr)
+        return 2
     progress.close()
     wall = time.monotonic() - started
     if interrupted:
