@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import numba
+
 from agent.kernels import jit
 
 INF = np.inf
@@ -60,9 +62,7 @@ class Grid:
         """Integer cell (ix, iy) of points (..., 2), clamped to the grid."""
         nx, ny = self.shape
         idx = np.floor(np.asarray(points) / self.cell).astype(np.int64)
-        idx[..., 0] = np.clip(idx[..., 0], 0, nx - 1)
-        idx[..., 1] = np.clip(idx[..., 1], 0, ny - 1)
-        return idx
+        return np.minimum(np.maximum(idx, 0), np.array([nx - 1, ny - 1]))  # np.clip's overhead is 10x this
 
     def center(self, cells: np.ndarray) -> np.ndarray:
         return (np.asarray(cells, dtype=float) + 0.5) * self.cell
@@ -85,44 +85,48 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     circle that stays put is tested in one layer only.
     """
     nx, ny = grid.shape
-    xs, ys = grid.centers()
-    wall_x = (xs < inflate) | (xs > grid.width - inflate)
-    wall_y = (ys < inflate) | (ys > grid.height - inflate)
-    blocked = np.zeros((centers.shape[0], nx, ny), dtype=bool)
-    blocked |= wall_x[None, :, None] | wall_y[None, None, :]
-    _stamp_circles(blocked, _floats(centers), _floats(radii) + inflate, float(grid.cell))
-    return blocked
+    return _occupancy(_floats(centers), _floats(radii), float(inflate), float(grid.cell), float(grid.width),
+                      float(grid.height), nx, ny)
 
 
 @jit
-def _stamp_circles(blocked, centers, reach, cell):
-    """Mark every cell whose centre is closer than reach[m] to circle m's centre in its layer; a circle at the
-    same place in every layer is tested once and marked in all."""
-    layers, nx, ny = blocked.shape
+def _occupancy(centers, radii, inflate, cell, width, height, nx, ny):
+    layers = centers.shape[0]
+    blocked = np.zeros((layers, nx, ny), dtype=np.bool_)
+    for ix in range(nx):  # the walls
+        x = (ix + 0.5) * cell
+        for iy in range(ny):
+            y = (iy + 0.5) * cell
+            if x < inflate or x > width - inflate or y < inflate or y > height - inflate:
+                blocked[:, ix, iy] = True
     still_cells = np.zeros((nx, ny), dtype=np.bool_)
+    any_still = False
     for m in range(centers.shape[1]):
         still = layers > 1
         for n in range(1, layers):
             if centers[n, m, 0] != centers[0, m, 0] or centers[n, m, 1] != centers[0, m, 1]:
                 still = False
                 break
-        r2 = reach[m] * reach[m]
-        half = int(math.ceil(reach[m] / cell)) + 1
+        any_still |= still
+        reach = radii[m] + inflate
+        r2 = reach * reach
+        half = int(math.ceil(reach / cell)) + 1
         for n in range(1 if still else layers):
             out = still_cells if still else blocked[n]
             cx, cy = centers[n, m, 0], centers[n, m, 1]
             bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
             for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
                 dx = (ix + 0.5) * cell - cx
+                dx2, row = dx * dx, out[ix]
                 for iy in range(max(by - half, 0), min(by + half + 1, ny)):
                     dy = (iy + 0.5) * cell - cy
-                    if dx * dx + dy * dy < r2:
-                        out[ix, iy] = True
-    for n in range(layers):
+                    row[iy] |= dx2 + dy * dy < r2  # no branch: the loop vectorises
+    if any_still:  # a circle at the same place in every layer was tested once: mark it in all
         for ix in range(nx):
             for iy in range(ny):
                 if still_cells[ix, iy]:
-                    blocked[n, ix, iy] = True
+                    blocked[:, ix, iy] = True
+    return blocked
 
 
 def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
@@ -248,39 +252,69 @@ def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: 
     """Per layer and cell: j_blocked where blocked, j_margin in the margin band around obstacles, 0 elsewhere.
     A finite j_blocked (larger than any real path's cost) lets an agent that is already too close plan its
     way out instead of finding no path at all."""
-    cost = np.where(blocked, j_blocked, 0.0)
-    if margin is not None:
-        cost[margin & ~blocked] = j_margin
-    return cost
-
-
-def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4) -> np.ndarray:
-    """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
-    J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny)."""
-    return _backward(_floats(j_final), _floats(cost), float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t),
-                     connectivity == 8)
+    return _cell_costs(blocked, blocked if margin is None else margin, margin is not None, float(j_margin), float(j_blocked))
 
 
 @jit
-def _backward(j_final, cost, j_stay, j_axis, j_diag, diagonal):
+def _cell_costs(blocked, margin, has_margin, j_margin, j_blocked):
+    out = np.zeros(blocked.shape)
+    flat_b, flat_m, flat_o = blocked.ravel(), margin.ravel(), out.ravel()
+    for k in range(flat_b.shape[0]):
+        if flat_b[k]:
+            flat_o[k] = j_blocked
+        elif has_margin and flat_m[k]:
+            flat_o[k] = j_margin
+    return out
+
+
+def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4,
+             reserved: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
+    J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny).
+
+    `reserved` (L, nx, ny), for one agent's plan: cells booked by better-ranked agents are infinite, and
+    layer 0 costs nothing (the agent is where it is)."""
+    mine = reserved is not None
+    return _backward(_floats(j_final), _floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
+                     float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8)
+
+
+@jit
+def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal):
     layers, nx, ny = cost.shape
     j = np.empty(cost.shape)
     nxt = np.full((nx + 2, ny + 2), np.inf)  # layer n + 1 with a border of inf: off-grid moves cost inf
-    for x in range(nx):
-        for y in range(ny):
-            j[layers - 1, x, y] = j_final[x, y] + cost[layers - 1, x, y]
-    for n in range(layers - 2, -1, -1):
+    own = np.empty((nx, ny))  # one agent's plan: layer n's costs with the reservations
+    for n in range(layers - 1, -1, -1):
+        here = cost[n]
+        if mine:
+            for x in range(nx):
+                for y in range(ny):
+                    own[x, y] = 0.0 if n == 0 else (np.inf if reserved[n, x, y] else here[x, y])
+            here = own
+        if n == layers - 1:
+            j[n] = j_final + here
+            continue
         nxt[1:-1, 1:-1] = j[n + 1]
-        for x in range(1, nx + 1):
-            for y in range(1, ny + 1):
-                # the cheapest neighbour, then its step cost: min(a + c, b + c) = min(a, b) + c in floating point too
-                axis = min(min(nxt[x - 1, y], nxt[x + 1, y]), min(nxt[x, y - 1], nxt[x, y + 1]))
-                best = min(nxt[x, y] + j_stay, axis + j_axis)
-                if diagonal:
-                    diag = min(min(nxt[x - 1, y - 1], nxt[x - 1, y + 1]), min(nxt[x + 1, y - 1], nxt[x + 1, y + 1]))
-                    best = min(best, diag + j_diag)
-                j[n, x - 1, y - 1] = best + cost[n, x - 1, y - 1]
+        # the cheapest neighbour, then its step cost: min(a + c, b + c) = min(a, b) + c in floating point too
+        if diagonal:
+            for x in range(1, nx + 1):
+                for y in range(1, ny + 1):
+                    axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
+                    diag = _min(_min(nxt[x - 1, y - 1], nxt[x - 1, y + 1]), _min(nxt[x + 1, y - 1], nxt[x + 1, y + 1]))
+                    best = _min(_min(nxt[x, y] + j_stay, axis + j_axis), diag + j_diag)
+                    j[n, x - 1, y - 1] = best + here[x - 1, y - 1]
+        else:
+            for x in range(1, nx + 1):
+                for y in range(1, ny + 1):
+                    axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
+                    j[n, x - 1, y - 1] = _min(nxt[x, y] + j_stay, axis + j_axis) + here[x - 1, y - 1]
     return j
+
+
+@numba.njit(inline="always")
+def _min(a, b):
+    return a if a < b else b  # np.minimum without the NaN check (there are none): it vectorises
 
 
 def final_layer(

@@ -97,8 +97,6 @@ def plan(
     """
     if cost.dtype == bool:
         cost = cell_costs(cost)
-    occupied = np.where(reserved, INF, cost)
-    occupied[0] = 0.0
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
     j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph)
@@ -109,7 +107,7 @@ def plan(
         if not np.isfinite(through[free]).any():
             through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
-    j = backward(j_final, occupied, j_t, j_s, connectivity)
+    j = backward(j_final, cost, j_t, j_s, connectivity, reserved)
     return extract(j, start, j_t, j_s, goal, connectivity)
 
 
@@ -181,8 +179,17 @@ def _extract(j, sx, sy, moves, costs, gx, gy, has_goal):
 
 def conflicts(cells: np.ndarray, other: np.ndarray) -> bool:
     """True if two paths share a (layer, cell) slot or swap cells between two consecutive layers."""
-    n = min(len(cells), len(other))
-    a, b = cells[:n], other[:n]
-    if np.any(np.all(a == b, axis=1)):
-        return True
-    return bool(np.any(np.all(a[:-1] == b[1:], axis=1) & np.all(a[1:] == b[:-1], axis=1)))
+    return _conflicts(np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 2),
+                      np.ascontiguousarray(other, dtype=np.int64).reshape(-1, 2))
+
+
+@jit
+def _conflicts(a, b):
+    n = min(a.shape[0], b.shape[0])
+    for k in range(n):
+        if a[k, 0] == b[k, 0] and a[k, 1] == b[k, 1]:
+            return True
+    for k in range(n - 1):
+        if a[k, 0] == b[k + 1, 0] and a[k, 1] == b[k + 1, 1] and a[k + 1, 0] == b[k, 0] and a[k + 1, 1] == b[k, 1]:
+            return True
+    return False

@@ -204,6 +204,14 @@ def extract(j, start, j_t, j_s, goal=None, connectivity=4):
     return path
 
 
+def conflicts(cells, other):
+    n = min(len(cells), len(other))
+    a, b = cells[:n], other[:n]
+    if np.any(np.all(a == b, axis=1)):
+        return True
+    return bool(np.any(np.all(a[:-1] == b[1:], axis=1) & np.all(a[1:] == b[:-1], axis=1)))
+
+
 # --- agent/tracking.py -------------------------------------------------------------------------------------
 
 def spline_reference(waypoints, dt_layer, t):

@@ -72,10 +72,14 @@ def test_plans_and_footprints_equal_the_reference_to_the_bit():
     for trial in range(30):
         centers, radii = arena_layers(rng, 50)
         cost = cg.cell_costs(cg.occupancy(grid, centers, radii, 0.25), cg.occupancy(grid, centers, radii, 0.4), 2.0, cg.BLOCKED)
-        walks = np.cumsum(rng.integers(-1, 2, (5, 16, 2)), axis=1) + rng.integers(0, 60, (5, 1, 2))
+        walks = np.cumsum(rng.integers(-1, 2, (5, 16, 2)), axis=1) + rng.integers(0, 60, (5, 1, 2)) // (1 + 10 * (trial % 2))
         claims = [Claim(i, (1, i), np.clip(w, -2, 61)) for i, w in enumerate(walks)]  # some cells off the grid
         for radius in (0, 1, 2):
             assert same(planner.footprint_mask(cost.shape, claims, 2, radius), ref.footprint_mask(cost.shape, claims, 2, radius))
+        for a in claims:  # walks of 16 steps from nearby cells: some share a slot, some swap
+            for b in claims:
+                for k in (16, 9, 1):
+                    assert planner.conflicts(a.cells[:k], b.cells) == ref.conflicts(a.cells[:k], b.cells)
         reserved = ref.footprint_mask(cost.shape, claims, 0, 1)
         start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
         for conn in (4, 8):

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
+import os
 
-from world.generator import DEFAULT_MIN_GAP
-from world.scenario import ScenarioError
+# Before numpy loads OpenBLAS: every matrix here is tiny, so BLAS threads only cost. On 2 busy cores a threaded
+# triangular solve of the LQR took 3.5 ms instead of microseconds (an agent's warm-up: 1.2 s -> 0.5 s).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+
+from world.generator import DEFAULT_MIN_GAP  # noqa: E402
+from world.scenario import ScenarioError  # noqa: E402
 
 EXIT_USAGE = 2
 DEFAULT_FOXGLOVE = "127.0.0.1:8765"  # Foxglove's "Open connection" default
