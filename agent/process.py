@@ -220,9 +220,12 @@ class AgentProcess(Shell):
 
 
 def warm_up(params: Params) -> None:
-    """Run the core on a made-up arena (gains, imports, caches), so the first real tick is on time: agent 0
-    has an obstacle between it and its slot, so it plans, and on the second tick checks the longer exit window."""
+    """Run the core on a made-up arena (gains, imports, the compiled kernels: loaded from numba's cache, or
+    compiled into it), so the first real tick is on time: every agent's part of two ticks in priority order,
+    agents 0 and 2 with an obstacle between them and their slots, so they plan around each other and the
+    others' paths, and on the second tick check the longer exit window."""
     from coordinator.table import ReservationTable
+    from agent.hunter import ForecastCache
     from world.messages import Ring
 
     n = 5
@@ -235,9 +238,12 @@ def warm_up(params: Params) -> None:
         obstacle_positions=np.array([[6.5, 5.0], [3.5, 5.2]]), obstacle_velocities=np.zeros((2, 2)),
         obstacle_radii=np.array([0.4, 0.4]), agent_ids=np.arange(n), agent_states=states, agent_radii=np.full(n, 0.2),
     )
-    hunter = Hunter(0, params)
-    for _ in range(2):
-        hunter.act(world, hunter.prepare(world), ReservationTable())
+    cache, table = ForecastCache(), ReservationTable()
+    hunters = [Hunter(i, params, cache) for i in range(n)]
+    for tick in range(2):
+        w = replace(world, tick=tick)
+        for h, intent in sorted(((h, h.prepare(w)) for h in hunters), key=lambda hi: hi[1].priority):
+            h.act(w, intent, table)
     for k in range(1, 13):
         for dt in (params.dt, params.dt_plan):
             EncirclementLaw.build(k, params.weights, replace(params.drone, dt=dt))

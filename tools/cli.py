@@ -309,6 +309,7 @@ def cmd_distributed(args) -> int:
     scenario = load_scenario(args)
     params = params_from(args)
     params_argv = [x for name, value in args.param for x in ("--param", f"{name}={value}")]
+    warm_kernels(params)  # here once, not in every agent at the same time on a fresh install
     try:
         summary = launcher.run(args, scenario, params, params_argv, schedule)
     except NetError as exc:
@@ -359,6 +360,7 @@ def cmd_sim(args, parser) -> int:
         return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
+    warm_kernels(params)
     episode = (run_orca if args.method == "orca" else run_mpc)(scenario, params, hold=args.hold)
     summary = episode.summary
     if args.plot:
@@ -377,6 +379,23 @@ def cmd_sim(args, parser) -> int:
     else:
         print(describe(summary) + (f"\nplot: {args.plot}" if args.plot else ""))
     return 0
+
+
+def warm_kernels(params) -> None:
+    """Load the core's compiled kernels (agent.process.warm_up). After an install numba compiles them first
+    (once; they are cached), which takes a while: say so."""
+    import threading
+
+    from agent.process import warm_up
+
+    note = threading.Timer(2.0, lambda: print("hunt: compiling the planner's kernels (once after an install or an "
+                                              "update, up to a minute)...", file=sys.stderr, flush=True))
+    note.daemon = True
+    note.start()
+    try:
+        warm_up(params)
+    finally:
+        note.cancel()
 
 
 def _writable(path: str) -> bool:
