@@ -24,9 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import numba
-
-from agent.kernels import jit
+from agent.kernels import inline, jit
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
@@ -188,19 +186,21 @@ def _dijkstra(passable, seeds, w_axis, w_diag):
         if d > dist[c] or not open_[c]:  # already settled at a lower cost (or a seed settled twice)
             continue
         open_[c] = False
-        for k in range(4):
-            n = c + axis_steps[k]
-            if open_[n] and d + w_axis < dist[n]:
-                dist[n] = d + w_axis
-                axis_key[a_tail], axis_cell[a_tail] = dist[n], n
-                a_tail += 1
-        for k in range(4):
-            n = c + diag_steps[k]
-            if open_[n] and d + w_diag < dist[n]:
-                dist[n] = d + w_diag
-                diag_key[d_tail], diag_cell[d_tail] = dist[n], n
-                d_tail += 1
+        a_tail = _relax(c, d + w_axis, axis_steps, open_, dist, axis_key, axis_cell, a_tail)
+        d_tail = _relax(c, d + w_diag, diag_steps, open_, dist, diag_key, diag_cell, d_tail)
     return _unpadded(dist, nx, ny)
+
+
+@inline
+def _relax(c, cost, steps, open_, dist, keys, cells, tail):
+    """Offer `cost` to c's open neighbours along `steps`; the improved ones join the queue. Returns its tail."""
+    for k in range(steps.shape[0]):
+        n = c + steps[k]
+        if open_[n] and cost < dist[n]:
+            dist[n] = cost
+            keys[tail], cells[tail] = cost, n
+            tail += 1
+    return tail
 
 
 class GridGraph:
@@ -312,7 +312,7 @@ def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal):
     return j
 
 
-@numba.njit(inline="always")
+@inline
 def _min(a, b):
     return a if a < b else b  # np.minimum without the NaN check (there are none): it vectorises
 

@@ -14,6 +14,7 @@ import numba
 import numpy as np
 
 jit = numba.njit(cache=True, error_model="numpy")
+inline = numba.njit(inline="always", error_model="numpy")  # a helper of kernels, compiled into each caller
 
 
 @jit

@@ -129,7 +129,7 @@ class AgentProcess(Shell):
         self._coordinator_seen = threading.Event()
         self.hovers = 0
         self.episode_over = False  # the world said the episode ended: hover quietly
-        self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
+        self.timing: list[tuple[float, float, float]] = []  # (wake-up delay, compute, own CPU) per answered tick, s
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._status = session.declare_publisher(keys.status(agent_id))
         self._entities = [
@@ -177,9 +177,9 @@ class AgentProcess(Shell):
                 if world.tick == 0:
                     self.episode_over = False
                     self.hunter = Hunter(self.agent_id, self.params)  # a new episode
-                woke = time.perf_counter()
+                woke, cpu = time.perf_counter(), time.thread_time()
                 self.answer(world)
-                self.timing.append((woke - received, time.perf_counter() - woke))
+                self.timing.append((woke - received, time.perf_counter() - woke, time.thread_time() - cpu))
             elif world is not None and now - last_seen > self.stale_after and now - last_hover >= self.params.dt:
                 if self.hovers == 0 and not self.episode_over:
                     log.warning("no world state for %.1f s: hovering", now - last_seen)
@@ -210,8 +210,10 @@ class AgentProcess(Shell):
     def report(self) -> None:
         if self.timing:
             t = np.asarray(self.timing) * 1e3
-            log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms, %d messages dropped",
-                     self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]), self.drops.count)
+            log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms "
+                     "(own CPU, without waiting for the turn or for a core: p50 %.2f ms p99 %.2f ms), %d messages dropped",
+                     self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]),
+                     *np.percentile(t[:, 2], [50, 99]), self.drops.count)
 
     def close(self) -> None:
         if self._entities:
