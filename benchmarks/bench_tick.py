@@ -1,10 +1,14 @@
-"""Time one control tick (all agents: prepare + act, in priority order) and the cost grid alone.
+"""Time one control tick (all agents: prepare + act, in priority order), one agent's own part of it, and the
+cost grid alone.
 
     python benchmarks/bench_tick.py [--seeds 3] [--ticks 150] [--param NAME=VALUE ...]
 
 A tick is timed on real episodes (the first --ticks ticks of seeds 0..--seeds-1), so the mix of encircling
-and planning agents is the real one. "grid" is Algorithm 1 plus one agent's plan from scratch: the
-occupancy of all layers, the wavefront, the backward pass and the path.
+and planning agents is the real one. "one agent" is what an agent process computes for itself each tick: its
+own forecast (joint prediction, cost grid when it plans), prepare and act; every agent is timed alone, as if
+no other agent shared its forecast (the episodes are the same). "grid" is Algorithm 1 plus one agent's plan
+from scratch: the occupancy of all layers, the wavefront, the backward pass and the path. The core is warmed
+up first, as an agent process is before it announces itself.
 """
 
 from __future__ import annotations
@@ -17,23 +21,36 @@ import numpy as np
 from agent import planner
 from agent.hunter import Forecast, ForecastCache, Hunter
 from agent.params import Params
+from agent.process import warm_up
 from coordinator.table import ReservationTable
 from world.generator import generate
 from world.sim import Simulator
 
 
-def tick_times(kind: str, m: int, seeds: int, ticks: int, params: Params) -> list[float]:
+def tick_times(kind: str, m: int, seeds: int, ticks: int, params: Params, alone: bool = False) -> list[float]:
+    """Seconds per tick (all agents sharing one forecast), or with `alone` per agent and tick (each its own)."""
     out = []
     for seed in range(seeds):
         sim = Simulator(generate(kind, m, 5, seed))
-        cache, table = ForecastCache(), ReservationTable()
+        shared, table = ForecastCache(), ReservationTable()
         world = sim.state()
-        hunters = [Hunter(int(a), params, cache) for a in world.agent_ids]
+        hunters = [Hunter(int(a), params, ForecastCache() if alone else shared) for a in world.agent_ids]
         for _ in range(ticks):
             t0 = time.perf_counter()
-            intents = sorted(((h, h.prepare(world)) for h in hunters), key=lambda hi: hi[1].priority)
-            setpoints = {h.agent_id: h.act(world, i, table).setpoint for h, i in intents}
-            out.append(time.perf_counter() - t0)
+            intents = []
+            for h in hunters:
+                intents.append((h, h.prepare(world), time.perf_counter()))
+            intents.sort(key=lambda hi: hi[1].priority)
+            setpoints, spent = {}, {}
+            for h, intent, _ in intents:
+                t1 = time.perf_counter()
+                setpoints[h.agent_id] = h.act(world, intent, table).setpoint
+                spent[h.agent_id] = time.perf_counter() - t1
+            if alone:  # prepare's share: the time since the previous agent's prepare ended
+                marks = [t0] + [t for _, _, t in sorted(intents, key=lambda hi: hi[2])]
+                out += [spent[h.agent_id] + (t - before) for (h, _, t), before in zip(sorted(intents, key=lambda hi: hi[2]), marks)]
+            else:
+                out.append(time.perf_counter() - t0)
             world = sim.step(setpoints)
     return out
 
@@ -65,16 +82,21 @@ def main() -> None:
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     params = Params().with_overrides(dict(a.split("=", 1) for a in args.param))
-    print("| case | median (ms) | p90 (ms) | max (ms) |")
-    print("|---|---|---|---|")
+    warm_up(params)  # as an agent process does before it announces itself: kernels loaded, gains cached
+    rows = []
     for kind in ("static", "moving"):
         for m in (10, 50):
-            t = tick_times(kind, m, args.seeds, args.ticks, params)
-            print(f"| tick, 5 agents, {kind} {m} | {ms(t, .5):.2f} | {ms(t, .9):.2f} | {1000 * max(t):.2f} |")
+            rows.append((f"tick, 5 agents, {kind} {m}", tick_times(kind, m, args.seeds, args.ticks, params)))
     for kind in ("static", "moving"):
         for m in (10, 50):
-            g = grid_times(kind, m, params)
-            print(f"| cost grid alone, {kind} {m} | {ms(g, .5):.2f} | {ms(g, .9):.2f} | {1000 * max(g):.2f} |")
+            rows.append((f"one agent alone, {kind} {m}", tick_times(kind, m, args.seeds, args.ticks, params, alone=True)))
+    for kind in ("static", "moving"):
+        for m in (10, 50):
+            rows.append((f"cost grid alone, {kind} {m}", grid_times(kind, m, params)))
+    print("| case | median (ms) | p90 (ms) | p99 (ms) | max (ms) |")
+    print("|---|---|---|---|---|")
+    for name, t in rows:
+        print(f"| {name} | {ms(t, .5):.2f} | {ms(t, .9):.2f} | {ms(t, .99):.2f} | {1000 * max(t):.2f} |")
 
 
 if __name__ == "__main__":
