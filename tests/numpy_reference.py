@@ -13,7 +13,7 @@ from scipy.interpolate import CubicSpline
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions, cell_costs
+from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
 
@@ -115,6 +115,13 @@ def wavefront(free, seeds):
         visited |= frontier
         level += 1
     return dist
+
+
+def cell_costs(blocked, margin=None, j_margin=0.0, j_blocked=INF):
+    cost = np.where(blocked, j_blocked, 0.0)
+    if margin is not None:
+        cost[margin & ~blocked] = j_margin
+    return cost
 
 
 def backward(j_final, cost, j_t, j_s, connectivity=4):
