@@ -14,7 +14,7 @@ from scipy.optimize import linear_sum_assignment
 
 from agent.dynamics import Drone, advance, discrete_model
 from agent.kernels import jit, matmul
-from agent.limits import limit_input
+from agent.limits import limit_input_kernel
 from agent.lqr import EncirclementWeights, encirclement_gain, joint_encirclement_gain
 
 
@@ -63,8 +63,8 @@ def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
     return slots
 
 
-@jit
-def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
+def polar_errors(states: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: float, arc_sat: float = math.inf
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """(E, phi): the error vector of eq. 12 for each agent (N, 6) and its polar angle (N,). `target` is the
     target's state (6,) in the agents' layout: position, velocity, acceleration.
 
@@ -79,6 +79,11 @@ def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
     angle error: the tangential velocity and acceleration are still damped. The radial error is never
     clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
     """
+    return _polar_errors(_floats(states), _floats(target), _floats(phi_d), float(r_d), float(arc_sat))
+
+
+@jit
+def _polar_errors(states, target, phi_d, r_d, arc_sat):
     n = states.shape[0]
     e, phi = np.empty((n, 6)), np.empty(n)
     for i in range(n):
@@ -140,8 +145,8 @@ def encirclement_inputs(states: np.ndarray, target: np.ndarray, phi_d: np.ndarra
 
 @jit
 def _encirclement_inputs(states, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max):
-    e, phi = polar_errors(states, target, phi_d, r_d, arc_sat)
-    return limit_input(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], states, v_max, a_max)
+    e, phi = _polar_errors(states, target, phi_d, r_d, arc_sat)
+    return limit_input_kernel(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], states, v_max, a_max)
 
 
 def predict_encirclement(

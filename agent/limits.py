@@ -18,10 +18,16 @@ def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
 
 
-@jit
-def limit_input(u, states, v_max, a_max):
+def limit_input(u: np.ndarray, states: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
     """Cap the component of u (N, 2) along each agent's velocity at SPEED_GAIN (v_max - |v|), so no agent
     speeds up past v_max (braking is never cut), then cap |u| at a_max (the attitude limit)."""
+    return limit_input_kernel(np.ascontiguousarray(u, dtype=np.float64), np.ascontiguousarray(states, dtype=np.float64),
+                         float(v_max), float(a_max))
+
+
+@jit
+def limit_input_kernel(u, states, v_max, a_max):
+    """`limit_input` inside other kernels."""
     out = np.empty((u.shape[0], 2))
     for i in range(u.shape[0]):
         vx, vy = states[i, 2], states[i, 3]
