@@ -1,20 +1,23 @@
 """Time one control tick (all agents: prepare + act, in priority order), one agent's own part of it, and the
 cost grid alone.
 
-    python benchmarks/bench_tick.py [--seeds 3] [--ticks 150] [--param NAME=VALUE ...]
+    python benchmarks/bench_tick.py [--seeds 3] [--ticks 150] [--clock wall|cpu] [--param NAME=VALUE ...]
 
 A tick is timed on real episodes (the first --ticks ticks of seeds 0..--seeds-1), so the mix of encircling
 and planning agents is the real one. "one agent" is what an agent process computes for itself each tick: its
 own forecast (joint prediction, cost grid when it plans), prepare and act; every agent is timed alone, as if
 no other agent shared its forecast (the episodes are the same). "grid" is Algorithm 1 plus one agent's plan
 from scratch: the occupancy of all layers, the wavefront, the backward pass and the path. The core is warmed
-up first, as an agent process is before it announces itself.
+up first, as an agent process is before it announces itself. `--clock cpu` times with this thread's CPU
+time instead of the wall clock: on a machine that others load, it leaves out the waits for a core.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+CLOCK = time.perf_counter
 
 import numpy as np
 
@@ -36,21 +39,21 @@ def tick_times(kind: str, m: int, seeds: int, ticks: int, params: Params, alone:
         world = sim.state()
         hunters = [Hunter(int(a), params, ForecastCache() if alone else shared) for a in world.agent_ids]
         for _ in range(ticks):
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             intents = []
             for h in hunters:
-                intents.append((h, h.prepare(world), time.perf_counter()))
+                intents.append((h, h.prepare(world), CLOCK()))
             intents.sort(key=lambda hi: hi[1].priority)
             setpoints, spent = {}, {}
             for h, intent, _ in intents:
-                t1 = time.perf_counter()
+                t1 = CLOCK()
                 setpoints[h.agent_id] = h.act(world, intent, table).setpoint
-                spent[h.agent_id] = time.perf_counter() - t1
+                spent[h.agent_id] = CLOCK() - t1
             if alone:  # prepare's share: the time since the previous agent's prepare ended
                 marks = [t0] + [t for _, _, t in sorted(intents, key=lambda hi: hi[2])]
                 out += [spent[h.agent_id] + (t - before) for (h, _, t), before in zip(sorted(intents, key=lambda hi: hi[2]), marks)]
             else:
-                out.append(time.perf_counter() - t0)
+                out.append(CLOCK() - t0)
             world = sim.step(setpoints)
     return out
 
@@ -62,12 +65,12 @@ def grid_times(kind: str, m: int, p: Params, repeats: int = 50) -> list[float]:
     phi_d = h.assignment(w)
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fc = Forecast.build(w, phi_d, p)
         cost = fc.cell_costs()
         start = fc.grid.cell_of(w.agent_states[0, 0:2])
         planner.plan(cost, np.zeros(cost.shape, dtype=bool), start, fc.goal_cell(0), p.j_t, p.j_s, p.connectivity)
-        out.append(time.perf_counter() - t0)
+        out.append(CLOCK() - t0)
     return out
 
 
@@ -80,7 +83,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--ticks", type=int, default=150)
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.thread_time if args.clock == "cpu" else time.perf_counter
     params = Params().with_overrides(dict(a.split("=", 1) for a in args.param))
     warm_up(params)  # as an agent process does before it announces itself: kernels loaded, gains cached
     rows = []

@@ -12,7 +12,10 @@ import logging
 import queue
 import time
 
+import numpy as np
+
 from agent.messages import ClaimOp
+from agent.planner import conflicts
 from world.wire import MessageError
 from coordinator.turns import Rounds
 from tools.net import DropCounter, Keys, Shell, Stopper, open_session
@@ -105,6 +108,7 @@ class Coordinator(Shell):
 def run(args) -> int:
     stopper = Stopper()
     keys = Keys(args.prefix)
+    conflicts(np.zeros((1, 2), dtype=np.int64), np.zeros((1, 2), dtype=np.int64))  # the compiled check, loaded before announcing
     with open_session(args) as session, Coordinator(session, keys, args.lockstep, args.silent_after / 1e3,
                                                     args.turn_timeout / 1e3, args.lease) as coord:
         coord.serve(stopper)
