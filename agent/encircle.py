@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -35,9 +36,9 @@ class EncirclementLaw:
         return EncirclementLaw(k_self, k_other, arc, drone)
 
 
-@jit
+@numba.vectorize(["float64(float64)"], cache=True)  # a ufunc: any array or a float, from Python or a kernel
 def wrap(angle):
-    """Angles into [-pi, pi) (a float or an array)."""
+    """Angles into [-pi, pi)."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
