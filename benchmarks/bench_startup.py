@@ -5,7 +5,8 @@ itself only after its warm-up: imports, gains, the compiled kernels loaded or co
 
 Each run starts one agent against an embedded router on a unix socket, waits for its token, stops it (SIGTERM).
 `--cold` gives every run an empty numba cache (NUMBA_CACHE_DIR): the first start after an install; without it
-the kernels come from the cache the first run left.
+the kernels come from the cache the first run left. Besides the wall time it gives the CPU time the agent had
+used when it announced itself (Linux /proc): on a machine that others load, that is what its start costs.
 """
 
 import argparse
@@ -22,16 +23,21 @@ import zenoh
 from tools.launcher import hunt_command
 
 
-def start_to_ready(sock: str, session, env: dict) -> float:
+def cpu_seconds(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def start_to_ready(sock: str, session, env: dict) -> tuple[float, float]:
     seen = threading.Event()
     sub = session.liveliness().declare_subscriber("hunt/alive/agent/0", lambda s: seen.set())
     started = time.perf_counter()
     proc = subprocess.Popen(hunt_command() + ["agent", "--id", "0", "--mode", "client", "--connect", sock,
                                               "--no-multicast-scouting"], env=env, stdin=subprocess.DEVNULL)
     try:
-        if not seen.wait(60):
-            raise RuntimeError("the agent did not announce itself in 60 s")
-        return time.perf_counter() - started
+        if not seen.wait(120):
+            raise RuntimeError("the agent did not announce itself in 120 s")
+        return time.perf_counter() - started, cpu_seconds(proc.pid)
     finally:
         proc.terminate()
         proc.wait(10)
@@ -56,10 +62,10 @@ def main() -> None:
                 if a.cold:
                     env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix=f"numba-{k}-", dir=tmp)
                 times.append(start_to_ready(sock, session, env))
-                print(f"run {k}: {times[-1]:.2f} s", file=sys.stderr)
-    t = np.array(times)
+                print(f"run {k}: {times[-1][0]:.2f} s, {times[-1][1]:.2f} s of CPU", file=sys.stderr)
+    t, cpu = np.array(times).T
     print(f"agent start to ready ({'cold' if a.cold else 'warm'} cache, {a.runs} runs): median {np.median(t):.2f} s, "
-          f"min {t.min():.2f} s, max {t.max():.2f} s")
+          f"min {t.min():.2f} s, max {t.max():.2f} s; CPU median {np.median(cpu):.2f} s, min {cpu.min():.2f} s")
 
 
 if __name__ == "__main__":
