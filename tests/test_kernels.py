@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent import costgrid as cg
-from agent import avoidance, dynamics, encircle, hunter, limits, planner, tracking
+from agent import dynamics, encircle, hunter, limits, planner, tracking
 from agent.dynamics import Drone
 from agent.hunter import ForecastCache, Hunter
 from agent.lqr import EncirclementWeights
@@ -132,7 +132,7 @@ REFERENCE = {  # where the hot path looks each function up, and the reference to
     (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
-    (avoidance, "step"): ref.step, (world_sim, "step"): ref.step,
+    (world_sim, "step"): ref.step,
 }
 
 

@@ -2,7 +2,12 @@
 
 Capture needs no knowledge of the agents' angle assignment: an agent is "in the ring" when its radius is within
 eps_r of r_d and its angle within eps_phi of one of the N slots k 2 pi / N; the swarm has captured when every
-agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous).
+agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous). Two capture times:
+`capture_time`, ours, the first instant every agent is in the ring at once, and `capture_time_first_entry`, the
+paper's (Sec. II-B: T_i,c is "when agent i satisfies both bounds"), the largest over the agents of the first
+time each one was in the ring. A formation that may turn (our extension, `ring_turn`) is scored both ways:
+`capture_time` with the slots at k 2 pi / N as eq. 9 has them, `capture_time_turning` with the slots at
+theta + k 2 pi / N for any one theta (`turned_ring_membership`).
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
@@ -19,6 +24,7 @@ from world.messages import WorldState
 class Scorer:
     def __init__(self) -> None:
         self.capture_time: float | None = None
+        self.capture_time_turning: float | None = None
         self.agent_capture_times: dict[int, float] = {}
         self.collisions = 0
         self.collision_log: list[tuple[float, str, int, int]] = []
@@ -29,11 +35,13 @@ class Scorer:
         self.path_length: dict[int, float] = {}
         self._last_pos: dict[int, np.ndarray] = {}
         self._touching: set[tuple[str, int, int]] = set()
+        self._members: tuple[int, ...] = ()
         self.in_ring_now = False
 
     def update(self, w: WorldState) -> None:
         pos = w.agent_states[:, 0:2]
         ids = [int(a) for a in w.agent_ids]
+        self._members = tuple(ids)
         for i, a in enumerate(ids):
             if a in self._last_pos:
                 self.path_length[a] = self.path_length.get(a, 0.0) + float(np.linalg.norm(pos[i] - self._last_pos[a]))
@@ -73,14 +81,23 @@ class Scorer:
         self.in_ring_now = bool(n) and bool(ok.all())
         if self.in_ring_now and self.capture_time is None:
             self.capture_time = w.time
+        if self.capture_time_turning is None and (self.in_ring_now or turned_ring_membership(w)):
+            self.capture_time_turning = w.time
 
     def summary(self) -> dict:
         def num(x: float) -> float | None:
             return None if not math.isfinite(x) else round(float(x), 6)
 
+        first_entry = None  # over the agents hunting at the end (one that left never holds it back)
+        if self._members and set(self._members) <= set(self.agent_capture_times):
+            first_entry = round(max(self.agent_capture_times[a] for a in self._members), 6)
         return {
             "captured": self.capture_time is not None,
             "capture_time": None if self.capture_time is None else round(self.capture_time, 6),
+            "capture_time_first_entry": first_entry,
+            "captured_turning": self.capture_time_turning is not None,
+            "capture_time_turning": None if self.capture_time_turning is None else round(self.capture_time_turning, 6),
+            "clean": self.capture_time is not None and self.collisions == 0,
             "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
             "path_length": round(sum(self.path_length.values()), 6),
             "agent_path_lengths": {str(a): round(v, 6) for a, v in sorted(self.path_length.items())},
@@ -108,3 +125,21 @@ def ring_membership(w: WorldState) -> np.ndarray:
     slot %= n
     counts = np.bincount(slot[ok], minlength=n)
     return ok & (counts[slot] == 1)
+
+
+def turned_ring_membership(w: WorldState) -> bool:
+    """Every agent within eps_r of the ring and within eps_phi of a distinct slot theta + k 2 pi / N, for one
+    theta: the capture criterion of a formation that may turn."""
+    n = len(w.agent_ids)
+    if n == 0:
+        return False
+    d = w.agent_states[:, 0:2] - w.target_position
+    if np.any(np.abs(np.hypot(d[:, 0], d[:, 1]) - w.ring.radius) > w.ring.eps_r):
+        return False
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    spacing = 2 * math.pi / n
+    for theta in phi + w.ring.eps_phi * (1 - 1e-9):  # if the arcs of allowed theta meet, one's right end is in all
+        k = np.round((phi - theta) / spacing)
+        if np.all(np.abs(phi - theta - k * spacing) <= w.ring.eps_phi) and len(set((k % n).astype(int))) == n:
+            return True
+    return False
