@@ -69,15 +69,8 @@ def advance(states, u, fx_t, fu_t):
 def bounce(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, arena: tuple[float, float], dt: float = DT):
     """One step of the obstacles' motion: constant velocity, reflected elastically off the walls (a circle that
     would cross a wall is mirrored back in and its velocity component flips). (M, 2), (M, 2), (M,) -> the same."""
-    p = positions + dt * velocities
-    v = velocities
-    r = radii[:, None]
-    size = np.asarray(arena, dtype=float)[None, :]
-    low = p - r < 0
-    high = p + r > size
-    p = np.where(low, 2 * r - p, p)
-    p = np.where(high, 2 * (size - r) - p, p)
-    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
+    p, v = np.empty((len(radii), 2)), np.empty((len(radii), 2))
+    _bounce(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), p, v)
     return p, v
 
 
@@ -85,12 +78,40 @@ def obstacle_tracks(positions: np.ndarray, velocities: np.ndarray, radii: np.nda
                     steps: int, dt: float = DT) -> np.ndarray:
     """Positions (steps + 1, M, 2) at t = 0, dt, ..., steps dt, as `bounce` moves them."""
     out = np.empty((steps + 1, len(radii), 2))
-    out[0] = positions
-    p, v = positions, velocities
-    for k in range(steps):
-        p, v = bounce(p, v, radii, arena, dt)
-        out[k + 1] = p
+    _tracks(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), out)
     return out
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@jit
+def _bounce(p0, v0, radii, width, height, dt, p, v):
+    """`bounce` into p, v: per coordinate x = x0 + dt v0; inside out of the low wall, mirrored at r; out of the
+    high one (tested before the first mirror), mirrored at size - r; the velocity flips if it points out."""
+    for i in range(radii.shape[0]):
+        r = radii[i]
+        for d in range(2):
+            size = width if d == 0 else height
+            x = p0[i, d] + dt * v0[i, d]
+            low, high = x - r < 0, x + r > size
+            if low:
+                x = 2 * r - x
+            if high:
+                x = 2 * (size - r) - x
+            p[i, d] = x
+            w = v0[i, d]
+            v[i, d] = -w if (low and w < 0) or (high and w > 0) else w
+
+
+@jit
+def _tracks(p0, v0, radii, width, height, dt, out):
+    out[0] = p0
+    v, v_next = v0.copy(), np.empty_like(v0)
+    for k in range(out.shape[0] - 1):
+        _bounce(out[k], v, radii, width, height, dt, out[k + 1], v_next)
+        v, v_next = v_next, v
 
 
 def max_acceleration(max_tilt_deg: float = MAX_TILT_DEG, g: float = G) -> float:

@@ -1,5 +1,6 @@
 """The plain numpy/scipy transcription of the planner's and the prediction's hot path, as it was before the
-compiled kernels (main at e4fa00d): the reference the kernels in agent/ are pinned to (tests/test_kernels.py).
+compiled kernels (main at e4fa00d), and of the obstacles' motion and the safety layer's rows and QP as issue 11
+left them (main at 0f5b416): the reference the fast paths in agent/ are pinned to (tests/test_kernels.py).
 
 Each function has the signature of the agent/ function of the same name, so a test can swap it in.
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import quadprog
 from scipy.interpolate import CubicSpline
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -16,6 +18,7 @@ from scipy.sparse.csgraph import dijkstra
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
+from agent.safety import SPEED_CAP, TOLERANCE, Constraints, SafetyScene, _outside, input_polygon
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -248,6 +251,29 @@ def step(states, u, dt=0.1, alpha=5.5759):
     return states @ fx.T + u @ fu.T
 
 
+def bounce(positions, velocities, radii, arena, dt=0.1):  # main at 0f5b416 (issue 11's obstacle motion)
+    p = positions + dt * velocities
+    v = velocities
+    r = radii[:, None]
+    size = np.asarray(arena, dtype=float)[None, :]
+    low = p - r < 0
+    high = p + r > size
+    p = np.where(low, 2 * r - p, p)
+    p = np.where(high, 2 * (size - r) - p, p)
+    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
+    return p, v
+
+
+def obstacle_tracks(positions, velocities, radii, arena, steps, dt=0.1):
+    out = np.empty((steps + 1, len(radii), 2))
+    out[0] = positions
+    p, v = positions, velocities
+    for k in range(steps):
+        p, v = bounce(p, v, radii, arena, dt)
+        out[k + 1] = p
+    return out
+
+
 def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
@@ -304,3 +330,73 @@ def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps):
         out[k + 1] = x[:, 0:2]
     return out, x
 
+
+# --- agent/safety.py, main at 0f5b416: how the constraint rows and the QP were built, one np.vstack per part ---
+
+def _joined(x, y):
+    return Constraints(np.vstack([x.a, y.a]), np.concatenate([x.b, y.b]))
+
+
+def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
+    p, d = scene.params, scene.drone
+    base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
+    reach = d.a_max + float(np.hypot(*ub))  # the most any admissible input differs from braking
+    out = Constraints.empty()
+    if len(scene.static_radii):
+        centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
+        need = (scene.static_radii + r + p.safety_gap)[:, None]
+        out = _joined(out, _outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach))
+    others = np.arange(len(scene.radii)) != row
+    if others.any():
+        theirs = scene.base[others]
+        need = (scene.radii[others] + r + p.safety_gap)[:, None]
+        out = _joined(out, _outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach))
+    normals, inner = input_polygon()  # the speed envelope: braking never needs more than the attitude limit
+    speed_room = SPEED_CAP * inner - normals @ scene.v_next[row]
+    binds = speed_room < scene.g_v * d.a_max
+    if binds.any():  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP (and never asking more than braking)
+        rows = -normals[binds]
+        rhs = -speed_room[binds] / scene.g_v
+        out = _joined(out, Constraints(rows, np.minimum(rhs, rows @ ub)))
+    w, h = scene.arena
+    lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
+    for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
+        for sign, bound in ((1.0, lo), (-1.0, hi[axis])):
+            deficit = sign * (bound - base[:, axis])
+            keep = deficit > -m * reach
+            if keep.any():
+                n = np.zeros((int(keep.sum()), 2))
+                n[:, axis] = sign
+                rhs = sign * ub[axis] + deficit[keep] / m[keep]
+                out = _joined(out, Constraints(n, np.minimum(rhs, sign * ub[axis])))
+    return out
+
+
+def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,
+          weight: float) -> np.ndarray | None:
+    normals, inner = input_polygon()
+    radius = max(a_max, float(np.hypot(*u_brake)) / inner)
+    nf = len(soft)
+    nv = 2 + nf
+    g = 2.0 * np.diag([1.0, 1.0] + [weight] * nf)
+    a0 = np.zeros(nv)
+    a0[:2] = 2.0 * u_nominal
+    c = [np.hstack([hard.a, np.zeros((len(hard.b), nf))]), np.hstack([-normals, np.zeros((len(normals), nf))])]
+    b = [hard.b - TOLERANCE, np.full(len(normals), -radius * inner)]
+    for f, family in enumerate(soft):
+        slack = np.zeros((len(family.b), nf))
+        slack[:, f] = 1.0
+        c.append(np.hstack([family.a, slack]))
+        b.append(family.b)
+    if nf:
+        c.append(np.hstack([np.zeros((nf, 2)), np.eye(nf)]))
+        b.append(np.zeros(nf))
+    try:
+        x = quadprog.solve_qp(g, a0, np.vstack(c).T, np.concatenate(b), 0)[0]
+    except ValueError:  # "constraints are inconsistent": only if the assumptions are broken and rounding bites
+        return None
+    return x[:2]
+
+
+def _close(u, v):
+    return np.allclose(u, v, atol=1e-9)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent import costgrid as cg
-from agent import dynamics, encircle, hunter, limits, planner, tracking
+from agent import dynamics, encircle, hunter, limits, planner, safety, tracking
 from agent.dynamics import Drone
 from agent.hunter import ForecastCache, Hunter
 from agent.lqr import EncirclementWeights
@@ -111,6 +111,27 @@ def test_encirclement_kernels_equal_the_reference_to_the_bit():
         assert same(encircle.wrap(phi * 7), ref.wrap(phi * 7))
 
 
+def test_obstacle_motion_equals_the_reference_to_the_bit():
+    rng = np.random.default_rng(3)
+    flips = 0
+    for trial in range(30):
+        m = int(rng.integers(0, 40))
+        arena = (float(rng.uniform(5, 20)), float(rng.uniform(5, 20)))
+        radii = rng.uniform(0.1, 1.0, m)
+        positions = rng.uniform(0, 1, (m, 2)) * arena  # some start across a wall
+        velocities = rng.normal(size=(m, 2)) * (rng.random((m, 1)) < 0.7) * (0.3, 3.0)[trial % 2]
+        tracks = dynamics.obstacle_tracks(positions, velocities, radii, arena, 80, 0.1)
+        assert same(tracks, ref.obstacle_tracks(positions, velocities, radii, arena, 80, 0.1))
+        p, v = positions, velocities
+        for _ in range(80):
+            (p, v_new), (p_ref, v_ref) = dynamics.bounce(p, v, radii, arena), ref.bounce(p, v, radii, arena)
+            assert same(p, p_ref) and same(v_new, v_ref)
+            flips, v = flips + int(np.sum(v_new != v)), v_new
+    assert flips > 100  # the walls were hit, from inside and from across them
+    view = positions.T.copy().T  # a caller's F-ordered view gets the same bits
+    assert same(dynamics.bounce(view, velocities, radii, arena)[0], ref.bounce(positions, velocities, radii, arena)[0])
+
+
 def test_the_spline_equals_scipys():
     rng = np.random.default_rng(3)
     for trial in range(300):
@@ -132,7 +153,7 @@ REFERENCE = {  # where the hot path looks each function up, and the reference to
     (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
-    (world_sim, "step"): ref.step,
+    (world_sim, "step"): ref.step, (world_sim, "bounce"): ref.bounce, (hunter, "obstacle_tracks"): ref.obstacle_tracks,
 }
 
 
@@ -164,3 +185,26 @@ def test_episodes_equal_the_reference_tick_by_tick(kind, seed, monkeypatch):
         assert same(cost_f, cost_s), k
         for a, b in zip(agents_f, agents_s):
             assert a[:3] == b[:3] and same(a[3], b[3]), (k, a[:3], b[:3])
+
+
+@pytest.mark.parametrize("kind, seed", [("static", 3), ("moving", 6)])
+def test_the_safety_layer_equals_its_reference_tick_by_tick(kind, seed, monkeypatch):
+    """The rows joined once, the QP's matrix filled in place, the "free" test without np.allclose: every
+    agent's safe input (to the bit) and what happened, on every tick."""
+    def run():
+        seen = []
+
+        def recording(u, scene, row, modes=None):
+            out = safety.safe_input(u, scene, row, modes)
+            seen.append((out[0].tobytes(), out[1]))
+            return out
+        with monkeypatch.context() as patch:
+            patch.setattr(hunter, "safe_input", recording)
+            record(kind, 50, seed, 70)
+        return seen
+    fast = run()
+    for name in ("hard_constraints", "solve", "_close"):
+        monkeypatch.setattr(safety, name, getattr(ref, name))
+    slow = run()
+    assert len(fast) == 5 * 70 and fast == slow
+    assert sum(status == "filtered" for _, status in fast) > 20  # the QP was exercised
