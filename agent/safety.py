@@ -147,8 +147,12 @@ class Constraints:
     def empty() -> "Constraints":
         return Constraints(np.zeros((0, 2)), np.zeros(0))
 
-    def __add__(self, other: "Constraints") -> "Constraints":
-        return Constraints(np.vstack([self.a, other.a]), np.concatenate([self.b, other.b]))
+    @staticmethod
+    def joined(parts: list["Constraints"]) -> "Constraints":
+        """All the rows of `parts`, in their order."""
+        if not parts:
+            return Constraints.empty()
+        return Constraints(np.concatenate([c.a for c in parts]), np.concatenate([c.b for c in parts]))
 
     def miss(self, u: np.ndarray) -> float:
         """Metres by which input u leaves some sample short of the clearance asked (0 if none)."""
@@ -176,23 +180,23 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
     p, d = scene.params, scene.drone
     base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
     reach = d.a_max + float(np.hypot(*ub))  # the most any admissible input differs from braking
-    out = Constraints.empty()
+    out = []
     if len(scene.static_radii):
         centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
         need = (scene.static_radii + r + p.safety_gap)[:, None]
-        out = out + _outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach)
+        out.append(_outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach))
     others = np.arange(len(scene.radii)) != row
     if others.any():
         theirs = scene.base[others]
         need = (scene.radii[others] + r + p.safety_gap)[:, None]
-        out = out + _outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach)
+        out.append(_outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach))
     normals, inner = input_polygon()  # the speed envelope: braking never needs more than the attitude limit
     speed_room = SPEED_CAP * inner - normals @ scene.v_next[row]
     binds = speed_room < scene.g_v * d.a_max
     if binds.any():  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP (and never asking more than braking)
         rows = -normals[binds]
         rhs = -speed_room[binds] / scene.g_v
-        out = out + Constraints(rows, np.minimum(rhs, rows @ ub))
+        out.append(Constraints(rows, np.minimum(rhs, rows @ ub)))
     w, h = scene.arena
     lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
     for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
@@ -203,8 +207,8 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
                 n = np.zeros((int(keep.sum()), 2))
                 n[:, axis] = sign
                 rhs = sign * ub[axis] + deficit[keep] / m[keep]
-                out = out + Constraints(n, np.minimum(rhs, sign * ub[axis]))
-    return out
+                out.append(Constraints(n, np.minimum(rhs, sign * ub[axis])))
+    return Constraints.joined(out)
 
 
 def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:
@@ -291,18 +295,18 @@ def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_b
     g = 2.0 * np.diag([1.0, 1.0] + [weight] * nf)
     a0 = np.zeros(nv)
     a0[:2] = 2.0 * u_nominal
-    c = [np.hstack([hard.a, np.zeros((len(hard.b), nf))]), np.hstack([-normals, np.zeros((len(normals), nf))])]
-    b = [hard.b - TOLERANCE, np.full(len(normals), -radius * inner)]
+    rows = len(hard.b) + len(normals) + sum(len(f.b) for f in soft) + nf
+    c, b = np.zeros((rows, nv)), np.zeros(rows)  # rows: hard, the polygon, each soft family, slack >= 0
+    k = len(hard.b)
+    c[:k, :2], b[:k] = hard.a, hard.b - TOLERANCE
+    c[k : k + len(normals), :2], b[k : k + len(normals)] = -normals, -radius * inner
+    k += len(normals)
     for f, family in enumerate(soft):
-        slack = np.zeros((len(family.b), nf))
-        slack[:, f] = 1.0
-        c.append(np.hstack([family.a, slack]))
-        b.append(family.b)
-    if nf:
-        c.append(np.hstack([np.zeros((nf, 2)), np.eye(nf)]))
-        b.append(np.zeros(nf))
+        c[k : k + len(family.b), :2], c[k : k + len(family.b), 2 + f], b[k : k + len(family.b)] = family.a, 1.0, family.b
+        k += len(family.b)
+    c[k:, 2:] = np.eye(nf)
     try:
-        x = quadprog.solve_qp(g, a0, np.vstack(c).T, np.concatenate(b), 0)[0]
+        x = quadprog.solve_qp(g, a0, c.T, b, 0)[0]
     except ValueError:  # "constraints are inconsistent": only if the assumptions are broken and rounding bites
         return None
     return x[:2]
@@ -343,7 +347,12 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
         if len(margins) and margins.max() > escape_margin(scene, row, best) + ESCAPE_GAIN:
             return inputs[int(np.argmax(margins))], "escaping"
         return best, "yielding"
-    return best, ("free" if np.allclose(best, u_nominal, atol=1e-9) else "filtered")
+    return best, ("free" if _close(best, u_nominal) else "filtered")
+
+
+def _close(u: np.ndarray, v: np.ndarray) -> bool:
+    """np.allclose(u, v, atol=1e-9) for two finite 2-vectors, without its ten numpy calls."""
+    return all(abs(float(a) - float(b)) <= 1e-9 + 1e-5 * abs(float(b)) for a, b in zip(u, v))
 
 
 def _miss(families: list[Constraints], u: np.ndarray | None) -> float:
