@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from agent.dynamics import step
+from agent.dynamics import bounce, step
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Shell, Stopper, open_session
 from world.referee import Referee
@@ -236,8 +236,9 @@ def run(args, scenario: Scenario | None) -> int:
     with contextlib.closing(source):
         if getattr(args, "check", False):
             return check(source)
-        if args.source == "sim":  # the drone model's compiled step, loaded before the world announces itself
+        if args.source == "sim":  # the compiled drone model and obstacle motion, loaded before the world announces itself
             step(np.zeros((2, 6)), np.zeros((2, 2)), args.dt, args.alpha)
+            bounce(np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), (10.0, 10.0), args.dt)
         time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
         with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit) as proc:
             extra = [keys.alive_coordinator] if args.wait_coordinator else []
