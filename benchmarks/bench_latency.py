@@ -30,7 +30,12 @@ def main() -> None:
         for seed in a.seeds.split(","):
             cmd = [HUNT, "sim", "--json", "--agents", n, "--obstacles", a.obstacles, "--seed", seed,
                    "--scenario", a.scenario, "--hold", a.hold, *a.extra]
-            out = subprocess.run(cmd, capture_output=True, text=True).stdout.strip().splitlines()
+            run = subprocess.run(cmd, capture_output=True, text=True)
+            out = run.stdout.strip().splitlines()
+            if run.returncode != 0 or not out:  # e.g. the world's start timeout on a loaded machine: say so, go on
+                why = (run.stderr.strip().splitlines() or ["no output"])[-1]
+                print(n, seed, f"failed (exit {run.returncode}): {why}", flush=True)
+                continue
             s = json.loads(out[-1])
             lat = s["latency_ms"]
             due = lat["n"] + s["deadline_misses"]
