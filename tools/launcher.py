@@ -121,9 +121,15 @@ class Swarm:
             if i not in a.external_agent:
                 self.spawn(f"agent:{i}", self.agent_flags(i))
         self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
-                             "--start-timeout", "60" if a.external_agent else "30",
+                             "--start-timeout", repr(self.start_timeout()),
                              "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
         self._sub = self.session.declare_subscriber(Keys(a.prefix).world_state, self._on_world)
+
+    def start_timeout(self) -> float:
+        """Seconds the world waits for the swarm: every agent warms up (about 1.5 s of CPU) before it announces
+        itself, and the agents share this machine's cores; an external agent gets a minute more."""
+        agents = len(self.scenario.agents)
+        return 30.0 + 3.0 * agents / (os.cpu_count() or 1) + (30.0 if self.args.external_agent else 0.0)
 
     def _on_world(self, sample) -> None:
         """Only the episode time is needed (for the fault schedule): no full decode on every tick."""
