@@ -23,6 +23,13 @@ DT = 0.1  # s, default control period: the rate agents publish setpoints at
 MAX_TILT_DEG = 15.0  # attitude limit; g * 15 deg (linearised) = 2.57 m/s^2 of horizontal acceleration
 HEIGHT = 1.0  # m, default flight height held by the onboard z-distance controller
 
+# What the Crazyflie's firmware does on its own (crazyflie-firmware 2026.08; ../notes/crazyflie.md), shared by
+# the simulator and the rehearsal's firmware model so both brake and time out like the real drone:
+HOVER_VELOCITY_KP = 25.0  # deg per m/s: the velocity PID of its hover setpoint (platform_defaults_cf2.h PID_VEL_X_KP)
+HOVER_TILT_LIMIT_DEG = 20.0  # its roll/pitch limit in velocity control (PID_VEL_ROLL_MAX, PID_VEL_PITCH_MAX)
+WATCHDOG_LEVEL_S = 0.5  # no setpoint for this long: the firmware levels (roll = pitch = 0, height held; supervisor.c)
+WATCHDOG_STOP_S = 2.0  # no setpoint for this long: motors off and Locked (a fall from the air)
+
 
 def continuous_model(alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of eq. 3."""
@@ -68,6 +75,14 @@ class Drone:
     dt: float = DT  # s
     a_max: float = max_acceleration()  # m/s^2
     v_max: float = 1.5  # m/s
+
+
+def hover_input(velocity: np.ndarray) -> np.ndarray:
+    """The desired acceleration (..., 2) of the firmware's hover setpoint with zero velocity: per body axis,
+    tilt = -HOVER_VELOCITY_KP * v capped at HOVER_TILT_LIMIT_DEG, through eq. 1. `velocity` (..., 2) in the body
+    frame (the world frame at yaw 0); so it brakes a drone to a stop (ki = 1 of the firmware's PID left out)."""
+    tilt = np.clip(-HOVER_VELOCITY_KP * np.asarray(velocity, dtype=float), -HOVER_TILT_LIMIT_DEG, HOVER_TILT_LIMIT_DEG)
+    return G * np.radians(tilt)
 
 
 def acceleration_to_setpoint(

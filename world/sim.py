@@ -2,22 +2,22 @@
 obstacles, and publishes the world state. A `world.source.WorldSource`, as the motion-capture source is.
 
 Agents are integrated with the same drone model the agents use (agent.dynamics: the physics, shared so there
-is one copy of it), driven through the same setpoint conversion the radio would send. An agent that sent no
-setpoint for a tick holds its last one (at the start: level attitude).
+is one copy of it), driven through the same setpoint conversion the radio would send. A silent drone does what
+the firmware does with the last command it got: it holds it, levels after `WATCHDOG_LEVEL_S` and stops its
+motors after `WATCHDOG_STOP_S` (it falls and is gone), unless it is told to hover: then it brakes with the
+firmware's own hover (`agent.dynamics.hover_input`), as the radio bridge commands for a silent or dead agent.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, setpoint_to_acceleration, step
+from agent.dynamics import ALPHA, DT, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, hover_input, setpoint_to_acceleration, step
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
 
 TARGET_KEEP_OUT_MARGIN = 0.3  # m beyond the ring + agent radius that a constant-velocity target keeps from the walls
-HOVER_GAIN = 2.0  # 1/s: a drone without a hunting agent brakes to a stop (the firmware's hover), acceleration = -k v
-HOVER_MAX_ACCELERATION = 2.6  # m/s^2, about g tan(15 deg)
 LAND_AFTER = 3.0  # s a drone hovers without its agent before it lands and leaves the arena
 
 
@@ -40,8 +40,9 @@ class Simulator:
         self.obstacle_positions = np.array([o.position for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
-        ring = scenario.ring
-        self.target_keep_out = ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
+        self.silent = np.zeros(n)  # s since each drone's last command (the firmware's setpoint age)
+        self.falls: list[tuple[float, int]] = []  # (time, agent id): motors stopped by the firmware's watchdog
+        self.target_keep_out = target_keep_out(scenario)
         self.tick = 0
         self._basis: tuple | None = None  # (members, tick, agent positions, target position)
 
@@ -75,23 +76,33 @@ class Simulator:
             basis_target_position=self._basis[3],
         )
 
-    def apply(self, setpoints: dict[int, Setpoint]) -> None:
-        """Take the setpoints for this tick; hunting agents without one keep their last input."""
+    def apply(self, setpoints: dict[int, Setpoint]) -> np.ndarray:
+        """Take the setpoints for this tick; hunting agents without one keep their last input. Which got one."""
+        got = np.zeros(len(self.agent_ids), dtype=bool)
         for i, agent_id in enumerate(self.agent_ids):
             sp = setpoints.get(int(agent_id))
             if sp is not None and self.hunting[i]:
                 self.inputs[i] = setpoint_to_acceleration(sp.roll, sp.pitch)
+                got[i] = True
+        return got
 
     def step(self, setpoints: dict[int, Setpoint], hover: frozenset = frozenset()) -> WorldState:
         """Integrate one tick; agents in `hover` (their setpoints stopped) brake like agentless drones."""
-        self.apply(setpoints)
+        got = self.apply(setpoints)
         idle = ~self.hunting | np.isin(self.agent_ids, list(hover))
         if idle.any():
-            self.inputs[idle] = _hover_input(self.agents[idle, 2:4])
+            self.inputs[idle] = hover_input(self.agents[idle, 2:4])
+        commanded = got | idle
+        self.silent = np.where(commanded, 0.0, self.silent)
+        level = self.silent > WATCHDOG_LEVEL_S - 1e-9
+        if level.any():
+            self.inputs[level] = 0.0
         self.agents = step(self.agents, self.inputs, self.dt, self.alpha)
+        self.silent = np.where(commanded, 0.0, self.silent + self.dt)
         self._move_obstacles()
         self.tick += 1
         self._land()
+        self._fall()
         return self.state()
 
     def has_agent(self, agent_id: int) -> bool:
@@ -123,25 +134,22 @@ class Simulator:
         self.inputs = np.insert(self.inputs, order, np.zeros(2), axis=0)
         self.hunting = np.insert(self.hunting, order, True)
         self.hover_since = np.insert(self.hover_since, order, 0.0)
+        self.silent = np.insert(self.silent, order, 0.0)
 
     def _land(self) -> None:
         gone = ~self.hunting & (self.time - self.hover_since >= LAND_AFTER - 1e-9)
         for agent_id in self.agent_ids[gone]:
             self.remove_agent(int(agent_id))
 
+    def _fall(self) -> None:
+        for agent_id in self.agent_ids[self.silent > WATCHDOG_STOP_S - 1e-9]:
+            self.falls.append((round(self.time, 6), int(agent_id)))
+            self.remove_agent(int(agent_id))
+
     def _move_obstacles(self) -> None:
-        if not len(self.obstacle_radii):
-            return
-        p = self.obstacle_positions + self.dt * self.obstacle_velocities
-        v = self.obstacle_velocities
-        r = self.obstacle_radii[:, None]
-        size = np.asarray(self.scenario.arena, dtype=float)[None, :]
-        low = p - r < 0
-        high = p + r > size
-        p = np.where(low, 2 * r - p, p)
-        p = np.where(high, 2 * (size - r) - p, p)
-        v = np.where(low & (v < 0) | high & (v > 0), -v, v)
-        self.obstacle_positions, self.obstacle_velocities = p, v
+        if len(self.obstacle_radii):
+            self.obstacle_positions, self.obstacle_velocities = move_obstacles(
+                self.obstacle_positions, self.obstacle_velocities, self.obstacle_radii, self.scenario.arena, self.dt)
 
     def poses(self) -> None:
         return None  # simulated drones need no extpos
@@ -154,12 +162,26 @@ class Simulator:
         self.agent_ids, self.agents = self.agent_ids[keep], self.agents[keep]
         self.agent_radii, self.inputs = self.agent_radii[keep], self.inputs[keep]
         self.hunting, self.hover_since = self.hunting[keep], self.hover_since[keep]
+        self.silent = self.silent[keep]
 
 
-def _hover_input(velocities: np.ndarray) -> np.ndarray:
-    u = -HOVER_GAIN * velocities
-    norm = np.linalg.norm(u, axis=1, keepdims=True)
-    return u * np.minimum(1.0, HOVER_MAX_ACCELERATION / np.maximum(norm, 1e-12))
+def target_keep_out(scenario: Scenario) -> float:
+    """How far a constant-velocity target keeps from the walls: the ring, an agent and a margin."""
+    ring = scenario.ring
+    return ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
+
+
+def move_obstacles(p: np.ndarray, v: np.ndarray, radii: np.ndarray, arena, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Moving obstacles (M, 2) one step on, bouncing off the walls."""
+    p = p + dt * v
+    r = radii[:, None]
+    size = np.asarray(arena, dtype=float)[None, :]
+    low = p - r < 0
+    high = p + r > size
+    p = np.where(low, 2 * r - p, p)
+    p = np.where(high, 2 * (size - r) - p, p)
+    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
+    return p, v
 
 
 def spawn_point(scenario: Scenario, world: WorldState, clearance: float = 0.6, step_m: float = 0.5) -> np.ndarray:
