@@ -1,159 +1,374 @@
-"""The radio bridge through cflib's real send path: cflib's own Commander, Extpos and Localization build the
-CRTP packets; a fake Crazyflie decodes them as the firmware would (../shared/notes/cflib.md)."""
+"""The radio bridge, closed loop in virtual time: cflib's own Commander, Extpos and Supervisor build the CRTP
+packets, the firmware model (tools/firmware.py) decodes and flies them, its poses come back as the mocap's.
+And once through cflib's real `Crazyflie` over an in-process link (tests/sim_link.py)."""
 
 from __future__ import annotations
 
-import struct
+import math
 
+import numpy as np
 import pytest
 from cflib.crazyflie.commander import Commander
 from cflib.crazyflie.extpos import Extpos
 from cflib.crazyflie.localization import Localization
+from cflib.crazyflie.supervisor import Supervisor
 
 from agent.messages import Setpoint
-from tools.radio import LAND_AFTER_S, LAND_S, SILENCE_S, TAKEOFF_S, Bridge, DroneLink
+from tools import radio
+from tools.firmware import SimCrazyflie
+from tools.radio import Bridge, DroneLink
 from world import robots as rb
+from world.messages import Ring, WorldState
+from world.process import POSES_SCHEMA
+from world.wire import pack
 
 CONFIG = rb.load("examples/robots.toml")
 
 
-class FakeCrazyflie:
-    """What the drone received: ('zdistance', roll, pitch, yaw_rate, z), ('stop',), ('extpose', x, y, z, qx, qy, qz, qw)."""
+class Callbacks:
+    def __init__(self) -> None:
+        self.cbs = []
+
+    def add_callback(self, cb) -> None:
+        self.cbs.append(cb)
+
+    def call(self, *args) -> None:
+        for cb in self.cbs:
+            cb(*args)
+
+
+class Params:
+    """cflib's `cf.param` as far as the bridge uses it; a write reaches the drone and echoes back at once."""
+
+    def __init__(self, cf) -> None:
+        self.cf, self.callbacks, self.values = cf, {}, {}
+
+    def set_value(self, name: str, value) -> None:
+        self.cf.drone.set_param(name, float(value), self.cf.clock())
+        group, param = name.split(".")
+        self.values.setdefault(group, {})[param] = str(float(value))
+        for cb in self.callbacks.get(name, []):
+            cb(name, str(value))
+
+    def add_update_callback(self, group=None, name=None, cb=None) -> None:
+        self.callbacks.setdefault(f"{group}.{name}", []).append(cb)
+
+
+class Wire:
+    """A Crazyflie stand-in whose packets, built by cflib's real classes, go straight into a SimCrazyflie."""
 
     class _Platform:
         def get_protocol_version(self):
-            return 10
+            return 12
 
-    def __init__(self) -> None:
+    def __init__(self, drone: SimCrazyflie, clock) -> None:
+        self.drone, self.clock = drone, clock
         self.platform = self._Platform()
-        self.received: list[tuple] = []
         self.broken = False
-        self.commander = Commander(self)
-        self.loc = Localization(self)
-        self.extpos = Extpos(self)
+        self.connection_lost = Callbacks()
+        self.param = Params(self)
+        self.commander, self.loc, self.extpos = Commander(self), Localization(self), Extpos(self)
+        self.supervisor = Supervisor(self)
 
     def add_port_callback(self, port, cb) -> None:
         pass
 
-    def send_packet(self, pk) -> None:
+    def send_packet(self, pk, *args, **kwargs) -> None:
         if self.broken:
             raise OSError("radio gone")
-        data = bytes(pk.data)
-        if pk.port == 7 and pk.channel == 0 and data[0] == 9:
-            self.received.append(("zdistance", *struct.unpack("<ffff", data[1:])))
-        elif pk.port == 7 and pk.channel == 0 and data[0] == 0:
-            self.received.append(("stop",))
-        elif pk.port == 6 and data[0] == Localization.EXT_POSE:
-            self.received.append(("extpose", *struct.unpack("<fffffff", data[1:])))
-        else:
-            self.received.append(("other", pk.port, pk.channel, data))
+        self.drone.handle(pk, self.clock())
 
 
-def bridge():
-    cfs = {r.agent_id: FakeCrazyflie() for r in CONFIG.robots}
-    links = {r.agent_id: DroneLink(r, cfs[r.agent_id], CONFIG.height) for r in CONFIG.robots}
-    for link in links.values():
-        link.since = 0.0
-    return Bridge(CONFIG, links), cfs
+def world_state(tick: int, stale: bool = False) -> bytes:
+    return WorldState(tick=tick, time=tick * 0.1, arena=(4.0, 4.0), ring=Ring(), target_position=np.array([2.0, 2.0]),
+                      target_velocity=np.zeros(2), target_acceleration=np.zeros(2), obstacle_positions=np.zeros((0, 2)),
+                      obstacle_velocities=np.zeros((0, 2)), obstacle_radii=np.zeros(0), agent_ids=np.zeros(0, dtype=np.int64),
+                      agent_states=np.zeros((0, 6)), agent_radii=np.zeros(0), stale=stale).pack()
 
 
-def sp(agent, tick, roll, pitch, mode="encircle"):
-    return Setpoint(agent, tick, roll, pitch, 0.0, 1.0, mode).pack()
+class Flight:
+    """A bridge and its three simulated drones, stepped together: the test says what the mocap, the world and
+    the agents do (100 Hz poses, 10 Hz world states, 10 Hz setpoints, the bridge's 10 Hz tick)."""
+
+    def __init__(self, headings: dict | None = None) -> None:
+        self.t = 0.0
+        headings = headings or {}
+        self.drones = {r.agent_id: SimCrazyflie(r.name, r.start, headings.get(r.name, 0.0), start=0.0) for r in CONFIG.robots}
+        self.bridge = Bridge(CONFIG, {})
+        for r in CONFIG.robots:
+            wire = Wire(self.drones[r.agent_id], lambda: self.t)
+            assert radio.configure(wire, r) is None
+            self.bridge.attach(DroneLink(r, wire, CONFIG.height))
+        self.link = self.bridge.links
+        self.tick = 0
+        self.trace: list[tuple[float, int, np.ndarray]] = []
+
+    def run(self, seconds: float, poses=True, world=True, stale=False, agent=None, extra=None) -> None:
+        """`poses`: True, False or a set of agent ids whose body is seen; `agent(t, agent_id, drone)` -> Setpoint
+        or None; `extra(t)`: anything else at 100 Hz."""
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            k = round(self.t * 100)
+            for d in self.drones.values():
+                d.advance(self.t)
+            seen = {i for i in self.drones if poses is True or (poses and i in poses)}
+            if seen:
+                bodies = {self.link[i].robot.body: self.drones[i].pose() for i in seen}
+                self.bridge.on_poses(pack({"schema": POSES_SCHEMA, "tick": self.tick, "bodies": bodies}), "hunt/world/poses", self.t)
+            if extra:
+                extra(self.t)
+            if k % 10 == 0:
+                if world:
+                    self.bridge.on_world(world_state(self.tick, stale), "hunt/world/state", self.t)
+                    self.tick += 1
+                if agent:
+                    for i, d in self.drones.items():
+                        sp = agent(self.t, i, d)
+                        if sp is not None:
+                            self.bridge.on_setpoint(sp.pack(), f"hunt/agent/{i}/setpoint", self.t)
+                self.bridge.tick(self.t)
+                for i, d in self.drones.items():
+                    self.trace.append((round(self.t, 3), i, d.xy.copy()))
+            self.t = round(self.t + 0.01, 6)
+
+    def airborne(self, agent=None) -> None:
+        """Until every drone flies (its agent sending `agent`'s setpoints)."""
+        for _ in range(100):
+            self.run(0.1, agent=agent)
+            if all(link.state == "flying" for link in self.link.values()):
+                return
+        raise AssertionError({i: l.state for i, l in self.link.items()})
+
+    def speed(self, agent_id: int) -> float:
+        return float(np.hypot(*self.drones[agent_id].xy[2:4]))
 
 
-def run(b, t0, t1, feed=None, dt=0.1):
-    t = t0
-    while t < t1 - 1e-9:
-        if feed:
-            feed(t)
-        b.tick(t)
-        t = round(t + dt, 6)
-    return t
+def hold_still(t, i, d):
+    return Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0)
 
 
-def test_takes_off_then_forwards_exactly_the_agents_setpoints():
-    b, cfs = bridge()
-    run(b, 0.0, TAKEOFF_S + 0.05)
-    heights = [m[4] for m in cfs[0].received]
-    assert heights[0] == 0.0 and heights[-1] == pytest.approx(CONFIG.height) and heights == sorted(heights)
-    assert all(m[1] == m[2] == 0.0 for m in cfs[0].received)  # level during the take-off
-    cfs[0].received.clear()
-    b.on_setpoint(sp(0, 7, 4.25, -3.5), "hunt/agent/0/setpoint", now=2.2)
-    b.tick(2.25)
-    assert cfs[0].received == [("zdistance", 4.25, -3.5, 0.0, pytest.approx(CONFIG.height))]
-    assert b.links[0].state == "flying"
+def test_waits_on_the_ground_until_its_pose_and_the_world_flow_then_takes_off_after_the_set_up():
+    f = Flight()
+    f.run(5.0, poses=False)  # the world runs, the mocap does not see the drones
+    f.run(5.0, world=False)  # the mocap sees them, no world
+    assert all(link.state == "waiting" for link in f.link.values()) and not any(d.took_off for d in f.drones.values())
+    f.airborne(hold_still)
+    f.run(1.5, agent=hold_still)
+    d = f.drones[0]
+    assert d.z == pytest.approx(CONFIG.height, abs=0.05) and d.state == "flying"
+    assert (d.params["stabilizer.estimator"][1], d.params["stabilizer.controller"][1]) == (2, 1)
+    order = [what for _, what in sorted(d.events) if what in ("extposes start", "param kalman.resetEstimation=1", "armed", "flying")]
+    assert order == ["extposes start", "param kalman.resetEstimation=1", "armed", "flying"]
 
 
-def test_attitude_beyond_the_limit_is_clamped_and_counted():
-    b, cfs = bridge()
-    run(b, 0.0, TAKEOFF_S + 0.05)
-    b.on_setpoint(sp(1, 1, 40.0, -22.0), "hunt/agent/1/setpoint", now=2.2)
-    b.tick(2.25)
-    assert cfs[1].received[-1][1:3] == (15.0, -15.0)
-    assert b.links[1].clamped == 1
+def test_a_positive_pitch_accelerates_toward_plus_x_and_the_firmware_model_is_the_other_way_round():
+    f = Flight()
+    f.airborne(hold_still)
+    x0 = f.drones[0].xy[0]
+    f.run(1.0, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 5.0, 0.0, 1.0))  # the agents' convention: u_x = g pitch
+    assert f.drones[0].xy[0] - x0 > 0.2 and abs(f.drones[0].xy[1] - CONFIG.robots[0].start[1]) < 0.02
+    bare = SimCrazyflie("cf", (0.0, 0.0), start=0.0)  # the firmware's own convention: positive pitch is nose up
+    bare.set_param("stabilizer.estimator", 2, 0.0)
+    bare.armed, bare.state, bare.z = True, "flying", 1.0
+    for k in range(100):
+        bare._accept(("zdistance", 0.0, 5.0, 0.0, 1.0), k * 0.01)
+        bare.advance(k * 0.01)
+    assert bare.xy[0] < -0.2
 
 
-def test_silence_means_hover_then_landing_then_motors_stop():
-    b, cfs = bridge()
-    run(b, 0.0, TAKEOFF_S + 0.05)
-    b.on_setpoint(sp(0, 1, 5.0, 5.0), "hunt/agent/0/setpoint", now=2.1)
-    t = run(b, 2.1, 2.1 + SILENCE_S - 0.05)
-    assert cfs[0].received[-1][1:3] == (5.0, 5.0)
-    t = run(b, t, 2.1 + SILENCE_S + 0.15)
-    assert b.links[0].state == "hover" and cfs[0].received[-1][1:3] == (0.0, 0.0)
-    assert cfs[0].received[-1][4] == pytest.approx(CONFIG.height)
-    t = run(b, t, t + LAND_AFTER_S + 0.2)
-    assert b.links[0].state == "landing"
-    run(b, t, t + LAND_S + 0.3)
-    assert b.links[0].state == "landed" and cfs[0].received[-1] == ("stop",)
-    downs = [m[4] for m in cfs[0].received if m[0] == "zdistance"][-int(LAND_S / 0.1):]
-    assert downs == sorted(downs, reverse=True)
+def test_a_drone_standing_30_degrees_off_still_flies_the_agents_world_frame_command():
+    f = Flight(headings={"cf1": 30.0})
+    f.airborne(hold_still)
+    p0 = f.drones[0].xy[0:2].copy()
+    f.run(1.5, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 5.0, 0.0, 1.0))
+    v = f.drones[0].xy[2:4]
+    assert abs(math.degrees(math.atan2(v[1], v[0]))) < 2.0 and f.drones[0].xy[0] - p0[0] > 0.3
+    # without the heading (the quaternion read as level and straight) the same command goes 30 deg off
+    g = Flight(headings={"cf1": 30.0})
+    g.airborne(hold_still)
+    g.link[0].yaw = 0.0
+    real = DroneLink.pose
+    DroneLink.pose = lambda self, p, now: real(self, [*p[0:3], 0.0, 0.0, 0.0, 1.0], now)
+    try:
+        g.run(1.5, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 5.0, 0.0, 1.0))
+    finally:
+        DroneLink.pose = real
+    w = g.drones[0].xy[2:4]
+    assert math.degrees(math.atan2(w[1], w[0])) == pytest.approx(30.0, abs=3.0)
+
+
+@pytest.mark.parametrize("field, value", [("roll", math.nan), ("roll", 1e39), ("pitch", 90.0), ("yaw_rate", 5000.0)])
+def test_hostile_setpoints_are_refused_counted_and_the_drone_flies_on(field, value):
+    f = Flight()
+    f.airborne(hold_still)
+
+    def hostile(t, i, d):
+        sp = hold_still(t, i, d).to_dict()
+        if i == 0:
+            sp[field] = value
+        return sp
+
+    f.run(2.0, agent=hold_still, extra=lambda t: f.bridge.on_setpoint(pack(hostile(t, 0, None)), "hunt/agent/0/setpoint", t))
+    link, d = f.link[0], f.drones[0]
+    assert link.refused == 200 and link.state == "flying" and d.state == "flying"
+    assert f.speed(0) < 0.05 and not any("levelled" in what for _, what in d.events)
+
+
+def test_slightly_beyond_the_limits_is_clamped_and_counted():
+    f = Flight()
+    f.airborne(hold_still)
+    f.bridge.on_setpoint(Setpoint(1, 1, 20.0, -22.0, 100.0, 1.0).pack(), "hunt/agent/1/setpoint", f.t)
+    sp = f.link[1].setpoint
+    assert (sp.roll, sp.pitch, sp.yaw_rate) == (15.0, -15.0, 90.0) and f.link[1].clamped == 1 and f.link[1].refused == 0
+
+
+def test_a_silent_agent_its_drone_brakes_holds_then_lands_where_it_is_unlocked():
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(2.0, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 8.0, 0.0, 1.0))  # all three speed up along +x
+    fast = f.speed(0)
+    f.run(0.3 + 1.2, agent=lambda t, i, d: None if i == 0 else hold_still(t, i, d))
+    assert fast > 0.5 and f.link[0].state == "holding" and f.speed(0) < 0.1  # the firmware's hover is a brake
+    where = f.drones[0].xy[0:2].copy()
+    f.run(radio.LAND_AFTER_S + 3.5, agent=lambda t, i, d: None if i == 0 else hold_still(t, i, d))
+    d = f.drones[0]
+    assert f.link[0].state == "landed" and d.flight()["end"] == "landed" and np.hypot(*(d.xy[0:2] - where)) < 0.2
+    f.run(radio.LANDED_LINGER_S + 1.0, agent=hold_still)
+    assert d.state != "locked" and f.link[1].state == "flying"
 
 
 def test_setpoints_again_after_a_short_silence_fly_on():
-    b, cfs = bridge()
-    run(b, 0.0, TAKEOFF_S + 0.05)
-    b.on_setpoint(sp(2, 1, 1.0, 1.0), "hunt/agent/2/setpoint", now=2.1)
-    run(b, 2.1, 3.0)
-    assert b.links[2].state == "hover"
-    b.on_setpoint(sp(2, 9, -2.0, 3.0), "hunt/agent/2/setpoint", now=3.0)
-    b.tick(3.05)
-    assert b.links[2].state == "flying" and cfs[2].received[-1][1:3] == (-2.0, 3.0)
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(radio.FIRST_SETPOINT_S, agent=hold_still)
+    f.run(0.6, agent=lambda t, i, d: None if i == 2 else hold_still(t, i, d))
+    assert f.link[2].state == "holding"
+    f.run(0.2, agent=hold_still)
+    assert f.link[2].state == "flying"
 
 
-def test_ctrl_c_lands_everyone():
-    b, cfs = bridge()
-    run(b, 0.0, TAKEOFF_S + 0.5)
-    b.land_all(now=2.5)
-    run(b, 2.5, 2.5 + LAND_S + 0.3)
-    assert b.all_down() and all(cf.received[-1] == ("stop",) for cf in cfs.values())
+def test_the_world_dies_every_drone_is_still_in_1_5_s_and_down_in_6_s():
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(2.0, agent=lambda t, i, d: Setpoint(i, 0, -6.0, 6.0, 0.0, 1.0))
+    assert min(f.speed(i) for i in f.drones) > 0.5
+    kill = f.t
+    f.run(1.5, world=False, poses=False, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
+    assert max(f.speed(i) for i in f.drones) < 0.1
+    f.run(4.5, world=False, poses=False)
+    assert all(d.flight()["end"] == "landed" and d.flight()["time"] - kill < 6.0 for d in f.drones.values())
 
 
-def test_a_lost_link_is_logged_and_the_others_fly_on(caplog):
-    b, cfs = bridge()
-    run(b, 0.0, 1.0)
-    cfs[1].broken = True
-    run(b, 1.0, 1.5)
-    assert b.links[1].state == "lost" and "link lost" in caplog.text
-    n0 = len(cfs[0].received)
-    run(b, 1.5, 2.0)
-    assert len(cfs[0].received) > n0 and b.links[0].state == "takeoff"
+def test_an_occluded_body_for_1_s_holds_and_flies_on_for_longer_it_lands():
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(1.0, poses={1, 2}, agent=hold_still)
+    assert f.link[0].state == "holding"
+    f.run(0.5, agent=hold_still)
+    assert f.link[0].state == "flying"
+    f.run(radio.POSE_LAND_S + 0.2, poses={1, 2}, agent=hold_still)
+    assert f.link[0].state == "landing" and f.link[1].state == "flying"
 
 
-def test_mocap_poses_go_out_with_extpos():
-    b, cfs = bridge()
-    b.on_poses({"cf3_markers": [1.0, 2.0, 0.5, 0.0, 0.0, 0.0, 1.0], "cf1": [0.5, 0.25, 1.0, 0.0, 0.0, 0.0, 1.0], "x": [1] * 7})
-    assert cfs[2].received == [("extpose", 1.0, 2.0, 0.5, 0.0, 0.0, 0.0, 1.0)]  # by body name, not robot name
-    assert cfs[0].received == [("extpose", 0.5, 0.25, 1.0, 0.0, 0.0, 0.0, 1.0)]
+def test_a_world_stale_for_long_lands_everyone():
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(radio.WORLD_STALE_LAND_S - 0.5, stale=True, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
+    assert all(link.state == "flying" for link in f.link.values())
+    f.run(1.0, stale=True, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
+    assert all(link.state == "landing" for link in f.link.values())
 
 
-def test_unknown_robots_and_garbage_are_dropped(caplog):
-    b, cfs = bridge()
-    b.on_setpoint(sp(9, 1, 1.0, 1.0), "hunt/agent/9/setpoint", now=1.0)
-    b.on_setpoint(b"\x00\x01", "hunt/agent/0/setpoint", now=1.0)
-    b.on_setpoint(sp(1, 1, 1.0, 1.0), "hunt/agent/0/setpoint", now=1.0)  # agent 1's setpoint on agent 0's key
-    assert "agent 9" in caplog.text and b.drops.count == 2
-    assert all(link.last is None for link in b.links.values())
+def test_stop_lands_the_flying_and_keeps_the_grounded_down():
+    f = Flight()
+    f.airborne(hold_still)
+    f.bridge.links[3] = grounded = DroneLink(rb.Robot("cf4", "udp://x", 3, "cf4", (1.0, 1.0)), None, 1.0)
+    f.bridge.land_all("test", f.t)
+    f.run(4.0)
+    assert f.bridge.all_down() and grounded.state == "landed"
+    assert all(d.flight()["end"] == "landed" and not d.flight()["locked"] for d in f.drones.values())
+
+
+def test_a_failing_send_is_counted_a_lost_link_is_final_and_the_others_fly_on(caplog):
+    f = Flight()
+    f.airborne(hold_still)
+    f.link[1].cf.broken = True
+    f.run(0.3, agent=hold_still)
+    assert f.link[1].send_errors > 0 and f.link[1].state == "flying"
+    f.link[1].cf.connection_lost.call("udp://x", "Too many packets lost!\ndetails")
+    f.run(0.5, agent=hold_still)
+    assert f.link[1].state == "lost" and "link lost (Too many packets lost!)" in caplog.text
+    assert f.link[0].state == f.link[2].state == "flying"
+
+
+def test_unknown_robots_garbage_and_bad_poses_are_dropped_and_counted(caplog):
+    f = Flight()
+    b = f.bridge
+    b.on_setpoint(Setpoint(9, 1, 1.0, 1.0, 0.0, 1.0).pack(), "hunt/agent/9/setpoint", 1.0)
+    b.on_setpoint(b"\x00\x01", "hunt/agent/0/setpoint", 1.0)
+    b.on_setpoint(Setpoint(1, 1, 1.0, 1.0, 0.0, 1.0).pack(), "hunt/agent/0/setpoint", 1.0)  # agent 1's on agent 0's key
+    b.on_poses(b"junk", "hunt/world/poses", 1.0)
+    b.on_poses(pack({"schema": POSES_SCHEMA, "tick": 0, "bodies": {"cf1": [1.0, "x"], "cf2": [math.nan] * 7, "cf3_markers": [1e9] * 7}}),
+               "hunt/world/poses", 1.0)
+    assert "agent 9" in caplog.text and b.drops.count == 2 and f.link[0].refused == 1
+    assert all(link.setpoint is None for link in f.link.values())
+    assert [f.link[i].bad_poses for i in range(3)] == [1, 1, 1] and all(d.counts["extpose"] == 0 for d in f.drones.values())
+
+
+def test_mocap_poses_go_out_with_extpose_by_body_name():
+    f = Flight()
+    f.run(0.01)
+    assert f.drones[2].counts["extpose"] == 1 and f.link[2].robot.body == "cf3_markers"
+
+
+def test_the_firmware_watchdog_levels_then_drops_a_drone_nobody_commands():
+    d = SimCrazyflie("cf", (1.0, 1.0), start=0.0)
+    d.set_param("stabilizer.estimator", 2, 0.0)
+    d.armed, d.state, d.z, d.took_off = True, "flying", 1.0, True
+    d.xy[2] = 1.0  # flying at 1 m/s
+    d._accept(("zdistance", 0.0, -3.0, 0.0, 1.0), 0.0)
+    d.advance(0.45)
+    assert d.state == "flying" and d.motors
+    d.advance(0.6)
+    assert d.state == "warning" and d.xy[4] == pytest.approx(0.0, abs=0.3) and d.xy[2] > 0.5  # level: it drifts on
+    d.advance(2.1)
+    assert d.state == "locked" and d.flight()["end"] == "fall" and d.flight()["time"] == pytest.approx(2.01, abs=0.02)
+
+
+@pytest.mark.parametrize("notify, then_zero, locked", [(True, False, False), (False, False, True), (True, True, True)])
+def test_a_landing_ends_unlocked_only_with_notify_and_no_zero_setpoint_for_2_s(notify, then_zero, locked):
+    d = SimCrazyflie("cf", (1.0, 1.0), start=0.0)
+    d.armed, d.state, d.took_off = True, "flying", True
+    d._accept(("hover", 0.0, 0.0, 0.0, 0.0), 0.0)
+    d.advance(0.1)
+    d._accept(("stop",), 0.1)
+    if notify:
+        d.relaxed, d.setpoint_at = True, 0.1
+    if then_zero:  # what cflib's close_link sends
+        d._accept(("stop",), 0.5)
+    d.advance(5.0)
+    assert (d.state == "locked") == locked and d.flight()["end"] == "landed"
+
+
+def test_the_real_cflib_crazyflie_connects_and_takes_the_set_up_over_an_in_process_link():
+    import time
+
+    from tests import sim_link
+
+    uri = "sim://cf-test"
+    sim_link.DRONES[uri] = drone = SimCrazyflie("cf1", (0.5, 0.5), start=time.monotonic())
+    sim_link.register()
+    robot = rb.Robot("cf1", uri, 0, "cf1", (0.5, 0.5))
+    cf = radio.connect_crazyflie(robot, timeout=5.0)
+    try:
+        assert cf is not None and radio.configure(cf, robot) is None
+        assert {n: drone.params[n][1] for n in radio.FIRMWARE_PARAMS} == pytest.approx(radio.FIRMWARE_PARAMS)
+        cf.supervisor.send_arming_request(True)
+        cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.3)
+        time.sleep(0.05)
+        assert drone.armed and drone.counts["hover"] == 1
+    finally:
+        cf.close_link()
 
 
 @pytest.mark.parametrize("text, says", [

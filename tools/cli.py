@@ -74,13 +74,20 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--external-agent", type=int, action="append", default=[], metavar="I",
                      help="distributed: agent I runs elsewhere (hunt agent --id I --connect ...); the world waits for it")
     sim.add_argument("--record", metavar="FILE.mcap", help="distributed: record every message to MCAP (hunt record)")
+    sim.add_argument("--rehearsal", action="store_true",
+                     help="a real flight's programs (router, world --source mocap, coordinator, agents, radio) against simulated "
+                          "Crazyflies (docs/deploy.md); --inject also takes kill:radio@T, occlude:NAME@T+D, bad:agent:I@T")
+    sim.add_argument("--heading", type=_param, action="append", default=[], metavar="NAME=DEG",
+                     help="rehearsal: drone NAME (cf0, cf1, ...) stands at this heading; repeatable")
+    sim.add_argument("--trace", metavar="FILE.csv", help="rehearsal: every simulated drone's state at 20 Hz")
     _process_args(sim)
 
     world = sub.add_parser("world", help="the world process: simulated source, clock, scoring")
     world.add_argument("--source", choices=("sim", "mocap"), default="sim", help="where the world state comes from")
     world.add_argument("--robots", metavar="robots.toml", help="mocap: the robot config (examples/robots.toml)")
-    world.add_argument("--mocap-type", choices=("optitrack", "vicon", "qualisys", "vrpn", "mock"), default=None)
-    world.add_argument("--mocap-host", metavar="H", help="mocap: the motion capture system's host name or address")
+    world.add_argument("--mocap-type", choices=("optitrack", "vicon", "qualisys", "vrpn", "mock", "rehearsal"), default=None,
+                       help="mocap: the system; rehearsal: the simulated drones of hunt crazyflies")
+    world.add_argument("--mocap-host", metavar="H", help="mocap: the motion capture system's host name or address (rehearsal: HOST:PORT)")
     world.add_argument("--mocap-option", type=_param, action="append", default=[], metavar="KEY=VALUE",
                        help="mocap: more libmotioncapture options, e.g. rigid_bodies=... for mock; repeatable")
     world.add_argument("--mocap-timeout", type=float, default=10.0, metavar="SECONDS", help="mocap: give up connecting after (default 10)")
@@ -127,7 +134,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="robot config (examples/robots.toml); --config stays the Zenoh configuration, as everywhere")
     radio.add_argument("--robot", action="append", default=[], metavar="NAME", help="only these robots (this dongle's); repeatable")
     radio.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="commands per second per drone (default 10)")
+    radio.add_argument("--json", action="store_true", help="at exit, the per-drone report as one JSON line")
     _process_args(radio)
+
+    stop = sub.add_parser("stop", help="every drone of the swarm brakes and lands where it is (any machine on its network)")
+    stop.add_argument("--timeout", type=float, default=3.0, metavar="SECONDS", help="wait this long for the bridges' answers (default 3)")
+    _process_args(stop)
+
+    cfs = sub.add_parser("crazyflies", help="simulated Crazyflies on udp:// and their motion capture (the rehearsal's hardware)")
+    cfs.add_argument("--scenario-file", required=True, metavar="F", help="the scenario: arena, drones' starts, target, obstacles")
+    cfs.add_argument("--out", required=True, metavar="robots.toml", help="write the rehearsal's robot config here")
+    cfs.add_argument("--heading", type=_param, action="append", default=[], metavar="NAME=DEG", help="a drone's heading; repeatable")
+    cfs.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ", help="motion capture frames per second (default 100)")
+    cfs.add_argument("--trace", metavar="FILE.csv", help="every drone's state at 20 Hz")
 
     acl = sub.add_parser("acl", help="Zenoh configs with passwords and access control (and TLS) for a real swarm")
     acl.add_argument("--agents", type=int, required=True, metavar="N")
@@ -166,8 +185,12 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_sim(args, parser)
         if args.command == "scenario":
             return cmd_scenario(args)
-        if args.command in ("world", "coordinator", "agent", "record", "replay", "radio"):
+        if args.command in ("world", "coordinator", "agent", "record", "replay", "radio", "stop"):
             return cmd_process(args)
+        if args.command == "crazyflies":
+            from tools.crazyflies import run
+
+            return run(args)
         if args.command == "plot":
             return cmd_plot(args)
         if args.command == "acl":
@@ -244,6 +267,10 @@ def cmd_process(args) -> int:
             from tools.radio import run
 
             return run(args)
+        if args.command == "stop":
+            from tools.radio import stop
+
+            return stop(args)
         if args.command == "replay":
             from tools.replay import run
 
@@ -271,6 +298,16 @@ def cmd_distributed(args) -> int:
     except faults.FaultError as exc:
         print(f"hunt: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    only = [f.text for f in schedule if f.rehearsal_only]
+    if only and not args.rehearsal:
+        print(f"hunt: error: --inject {only[0]} is a fault of a real flight: it needs --rehearsal", file=sys.stderr)
+        return EXIT_USAGE
+    if (args.heading or args.trace) and not args.rehearsal:
+        print("hunt: error: --heading and --trace are for --rehearsal", file=sys.stderr)
+        return EXIT_USAGE
+    if args.rehearsal and args.lockstep:
+        print("hunt: error: a rehearsal runs on the wall clock, as a real flight: drop --lockstep", file=sys.stderr)
+        return EXIT_USAGE
     if args.plot:
         print("hunt: error: --plot needs --inprocess (use --record F.mcap, then hunt plot F.mcap --out DIR)", file=sys.stderr)
         return EXIT_USAGE
@@ -284,6 +321,8 @@ def cmd_distributed(args) -> int:
     scenario = load_scenario(args)
     params = params_from(args)
     params_argv = [x for name, value in args.param for x in ("--param", f"{name}={value}")]
+    if args.rehearsal:
+        return cmd_rehearsal(args, scenario, params, params_argv, schedule)
     try:
         summary = launcher.run(args, scenario, params, params_argv, schedule)
     except NetError as exc:
@@ -303,11 +342,36 @@ def cmd_distributed(args) -> int:
     return 130 if summary.get("interrupted") else 0
 
 
+def cmd_rehearsal(args, scenario, params, params_argv, schedule) -> int:
+    from tools import rehearsal
+    from tools.net import NetError
+
+    try:
+        result, ended = rehearsal.run(args, scenario, params, params_argv, schedule)
+    except (NetError, RuntimeError) as exc:
+        print(f"hunt: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(result, separators=(",", ":")))
+    else:
+        if ended:
+            print(describe(result))
+        else:
+            print("the world ended without a summary (killed, or did not start)")
+        for f in result["flights"] or []:
+            at = "" if f["time"] is None else f" at {f['time']:.1f} s"
+            print(f"{f['name']}: {f['end']}{at} at ({f['position'][0]:.2f}, {f['position'][1]:.2f}), {f['collisions']} collisions")
+        print(f"injected {[f['fault'] for f in result['injected']]}")
+    if result.get("interrupted"):
+        return 130
+    return 0 if ended else 1
+
+
 def cmd_sim(args, parser) -> int:
     if not args.inprocess:
         return cmd_distributed(args)
-    if args.lockstep or args.realtime or args.inject:
-        print("hunt: error: --lockstep, --realtime and --inject are for the distributed runtime (drop --inprocess)", file=sys.stderr)
+    if args.lockstep or args.realtime or args.inject or args.rehearsal:
+        print("hunt: error: --lockstep, --realtime, --rehearsal and --inject are for the distributed runtime (drop --inprocess)", file=sys.stderr)
         return EXIT_USAGE
     from tools.episode import run_mpc, run_orca
 

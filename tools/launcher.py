@@ -36,6 +36,8 @@ def hunt_command() -> list[str]:
 
 
 class Swarm:
+    piped = ("world",)  # the children whose output is read (the world's summary line)
+
     def __init__(self, args, scenario, params_argv: list[str]) -> None:
         self.args = args
         self.scenario = scenario
@@ -75,7 +77,7 @@ class Swarm:
         cmd = hunt_command() + [program] + extra + self.zenoh_flags()
         if self.args.verbose:
             cmd.append("--verbose")
-        out = subprocess.PIPE if role == "world" else subprocess.DEVNULL
+        out = subprocess.PIPE if role in self.piped else subprocess.DEVNULL
         self.children[role] = subprocess.Popen(cmd, stdout=out, stdin=subprocess.DEVNULL, text=True)
 
     def agent_flags(self, agent_id: int) -> list[str]:

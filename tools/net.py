@@ -83,6 +83,8 @@ class Keys:
         self.alive_world = f"{p}/alive/world"
         self.alive_coordinator = f"{p}/alive/coordinator"
         self.alive_recorder = f"{p}/alive/recorder"
+        self.radio_status = f"{p}/radio/status"
+        self.radio_stop = f"{p}/radio/stop"
         self.everything = f"{p}/**"
 
     def setpoint(self, agent_id: int) -> str:

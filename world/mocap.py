@@ -1,15 +1,19 @@
 """The world from motion capture: a `world.source.WorldSource` like the simulator, so the world process, the
 agents and everything downstream do not know which one runs.
 
-A reader thread takes every frame of `motioncapture` (rigid bodies by name); `Tracker` turns positions into
+A reader thread takes every frame (rigid bodies by name) of `motioncapture` (`MocapReader`) or of the
+rehearsal's simulated drones (`RehearsalReader`, `hunt crazyflies`); `Tracker` turns positions into
 velocities and accelerations (finite differences through a first-order low-pass, `SMOOTHING`) - the mocap
 gives no velocities. A hunting robot's or the target's body that is missing or has not moved in the frames
-for `STALE_S` is a warning and a stale world state (agents hover); it never stops the world.
+for `STALE_S` is a warning and a stale world state (agents hover); it never stops the world. A robot whose
+drone the radio bridge says is not flying under its agent (on the ground, taking off, landing) is not a
+hunter but an obstacle to the others (`set_airborne`).
 """
 
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 
@@ -19,7 +23,7 @@ from world.messages import WorldState
 from world.robots import RobotConfig
 
 log = logging.getLogger("hunt")
-MOCAP_TYPES = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
+MOCAP_TYPES = ("optitrack", "vicon", "qualisys", "vrpn", "mock")  # libmotioncapture's; "rehearsal" is RehearsalReader
 STALE_S = 0.2  # s without a fresh frame of a needed body: stale
 SMOOTHING = 0.3  # low-pass weight of each new finite difference
 
@@ -71,7 +75,36 @@ def _read_frames(mocap_type: str, options: dict, conn) -> None:
             time.sleep(0.1)
 
 
-class MocapReader:
+class Frames:
+    """The latest (position, quaternion, arrival time) per body and a frame counter, filled by a reader thread."""
+
+    def __init__(self, clock=time.monotonic) -> None:
+        self.clock = clock
+        self.trackers: dict[str, Tracker] = {}
+        self.frames = 0
+        self._new = threading.Condition()
+
+    def take(self, frame: dict) -> None:
+        """One frame: {body: ((x, y, z), (qx, qy, qz, qw))}."""
+        now = self.clock()
+        with self._new:
+            self.frames += 1
+            for name, (p, q) in frame.items():
+                self.trackers.setdefault(name, Tracker()).update(p, q, now)
+            self._new.notify_all()
+
+    def snapshot(self) -> dict[str, tuple]:
+        with self._new:
+            return {n: (t.p.copy(), t.v.copy(), t.a.copy(), t.q.copy(), t.t) for n, t in self.trackers.items() if t.p is not None}
+
+    def wait_frame(self, after: int, timeout: float) -> int:
+        """Wait until a frame after number `after` came (or the timeout); the frame count."""
+        with self._new:
+            self._new.wait_for(lambda: self.frames > after, timeout)
+            return self.frames
+
+
+class MocapReader(Frames):
     """Frames from a `motioncapture` connection in a child process; a thread here keeps the latest
     (position, quaternion, arrival time) per body. Connecting is bounded by `connect_timeout`."""
 
@@ -80,10 +113,7 @@ class MocapReader:
 
         if mocap_type not in MOCAP_TYPES:
             raise ValueError(f"unknown motion capture type {mocap_type!r} (known: {', '.join(MOCAP_TYPES)})")
-        self.clock = clock
-        self.trackers: dict[str, Tracker] = {}
-        self.frames = 0
-        self._lock = threading.Lock()
+        super().__init__(clock)
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_read_frames, args=(mocap_type, dict(options), child), daemon=True)
@@ -115,15 +145,7 @@ class MocapReader:
             if kind == "warning":
                 log.warning("motion capture: %s", what)
                 continue
-            now = self.clock()
-            with self._lock:
-                self.frames += 1
-                for name, (p, q) in what.items():
-                    self.trackers.setdefault(name, Tracker()).update(p, q, now)
-
-    def snapshot(self) -> dict[str, tuple]:
-        with self._lock:
-            return {n: (t.p.copy(), t.v.copy(), t.a.copy(), t.q.copy(), t.t) for n, t in self.trackers.items() if t.p is not None}
+            self.take(what)
 
     def close(self) -> None:
         if self._proc.is_alive():
@@ -133,6 +155,58 @@ class MocapReader:
                 self._proc.kill()
                 self._proc.join()
         self._conn.close()
+
+
+class RehearsalReader(Frames):
+    """Frames from the rehearsal's simulated drones (`hunt crazyflies`, at `host:port`): this reader asks for
+    them with a `hello` datagram every `HELLO_EVERY` s; each frame is one msgpack datagram
+    {body: [x, y, z, qx, qy, qz, qw]}."""
+
+    HELLO_EVERY = 0.5
+
+    def __init__(self, address: str, clock=time.monotonic, connect_timeout: float = 10.0) -> None:
+        import msgpack
+
+        super().__init__(clock)
+        host, _, port = address.rpartition(":")
+        try:
+            self._server = (host or "127.0.0.1", int(port))
+        except ValueError:
+            raise ValueError(f"--mocap-host for the rehearsal is HOST:PORT, got {address!r}") from None
+        self._unpack = msgpack.unpackb
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(("127.0.0.1", 0))
+        self._sock.settimeout(0.1)
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+        if self.wait_frame(0, connect_timeout) == 0:
+            self.close()
+            raise ValueError(f"no frames from the rehearsal's drones at {address} in {connect_timeout:.0f} s")
+
+    def _read(self) -> None:
+        hello = -1e9
+        while not self._closed.is_set():
+            if time.monotonic() - hello >= self.HELLO_EVERY:
+                hello = time.monotonic()
+                try:
+                    self._sock.sendto(b"hello", self._server)
+                except OSError:
+                    pass
+            try:
+                data = self._sock.recv(65536)
+            except (socket.timeout, OSError):
+                continue
+            try:
+                frame = {str(n): (tuple(map(float, b[0:3])), tuple(map(float, b[3:7]))) for n, b in self._unpack(data).items()}
+            except Exception:
+                log.warning("motion capture: a frame that is not one (%d bytes): ignored", len(data))
+                continue
+            self.take(frame)
+
+    def close(self) -> None:
+        self._closed.set()
+        self._sock.close()
 
 
 def mock_bodies(config: RobotConfig) -> str:
@@ -153,7 +227,10 @@ class MocapSource:
         self.scenario = config.scenario()
         self.robots = sorted(config.robots, key=lambda r: r.agent_id)
         self.hunting = {r.agent_id: True for r in self.robots}
+        self.airborne = {r.agent_id: True for r in self.robots}  # what the radio says; True until it speaks
         self.tick = 0
+        self._posed: dict[str, float] = {}  # body: arrival time of its last pose out
+        self._frame = 0
         self._basis: tuple | None = None
         self._warned: set[str] = set()
 
@@ -181,12 +258,13 @@ class MocapSource:
         tp, tv, ta = (t[0], t[1], t[2]) if t is not None else (np.array([*np.divide(self.config.arena, 2), 0.0]), zeros, zeros)
         ids, states, idle = [], [], []
         for r in self.robots:
-            b, ok = self._body(snap, r.body, now, self.hunting[r.agent_id])
+            hunter = self.hunting[r.agent_id] and self.airborne[r.agent_id]
+            b, ok = self._body(snap, r.body, now, hunter)
             if b is None:
-                stale |= self.hunting[r.agent_id]
+                stale |= hunter
                 continue
             row = np.array([b[0][0], b[0][1], b[1][0], b[1][1], b[2][0], b[2][1]])
-            if self.hunting[r.agent_id]:
+            if hunter:
                 stale |= not ok
                 ids.append(r.agent_id)
                 states.append(row)
@@ -222,9 +300,16 @@ class MocapSource:
         self.tick += 1
         return self.state()
 
-    def poses(self) -> dict[str, list]:
-        """Every tracked body's pose (x, y, z, qx, qy, qz, qw), for the radio bridge's extpos."""
-        return {n: [*map(float, b[0]), *map(float, b[3])] for n, b in self.reader.snapshot().items()}
+    def poses(self, timeout: float = 0.0) -> dict[str, list]:
+        """The pose (x, y, z, qx, qy, qz, qw) of every body seen since the last call, for the radio bridge's
+        extpos (a lost body's old pose is not sent again); waits up to `timeout` for a new frame. One caller."""
+        self._frame = self.reader.wait_frame(self._frame, timeout)
+        out = {}
+        for n, b in self.reader.snapshot().items():
+            if b[4] > self._posed.get(n, -np.inf):
+                self._posed[n] = b[4]
+                out[n] = [*map(float, b[0]), *map(float, b[3])]
+        return out
 
     def has_agent(self, agent_id: int) -> bool:
         return agent_id in self.hunting
@@ -235,6 +320,13 @@ class MocapSource:
     def set_hunting(self, agent_id: int, hunting: bool) -> None:
         if agent_id in self.hunting:
             self.hunting[agent_id] = hunting
+
+    def set_airborne(self, agent_id: int, airborne: bool) -> bool:
+        """The radio says whether this robot's drone flies under its agent; True if that changed."""
+        if self.airborne.get(agent_id, airborne) == airborne:
+            return False
+        self.airborne[agent_id] = airborne
+        return True
 
     def add_agent(self, agent_id: int, position) -> None:
         if agent_id not in self.hunting:

@@ -7,7 +7,8 @@ in-process loop) or realtime (ticks on the wall clock; a missing setpoint is a d
 last one is held, for at most `hold_silent` s, after which its drone brakes to a hover).
 Membership: an agent whose liveliness token goes stops hunting (its drone hovers, is an obstacle to the others
 and lands after a while); when it comes back it hunts again; an unknown agent id that appears gets a drone at
-`spawn_point`.
+`spawn_point`. With radio bridges (`<prefix>/radio/status`), a robot hunts only while its drone flies.
+Motion capture: every new frame's poses go out on `<prefix>/world/poses` as they come (the radio's extpos).
 
 The source is any `world.source.WorldSource`: the simulator or motion capture.
 """
@@ -66,6 +67,8 @@ class WorldProcess(Shell):
             session.liveliness().declare_subscriber(keys.alive_agents, self._on_alive, history=True),
             session.liveliness().declare_token(keys.alive_world),
         ]
+        self._airborne: dict[int, bool] = {}  # the radio bridges' latest word, applied at the next tick
+        self._entities.append(session.declare_subscriber(keys.radio_status, self._on_radio))
 
     def _on_alive(self, sample) -> None:
         agent = Keys.last_int(sample.key_expr)
@@ -97,6 +100,24 @@ class WorldProcess(Shell):
             elif sp.tick < self._tick:
                 self.late += 1
 
+    def _on_radio(self, sample) -> None:
+        from tools.radio import RadioStatus  # (tools.radio imports this module)
+
+        try:
+            status = RadioStatus.unpack(sample.payload.to_bytes())
+        except MessageError as exc:
+            self.drops.drop(str(sample.key_expr), str(exc))
+            return
+        with self._lock:
+            self._airborne.update({agent: hunting for _, agent, _, hunting in status.drones})
+
+    def _forward_poses(self, done: threading.Event) -> None:
+        """Every new motion-capture frame's poses to the radio bridges, at the capture rate."""
+        while not done.is_set():
+            poses = self.source.poses(timeout=0.1)
+            if poses and not done.is_set():
+                self.session.put(self.keys.world_poses, pack({"schema": POSES_SCHEMA, "tick": self._tick, "bodies": poses}))
+
     def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
         deadline = time.monotonic() + timeout
         for key in extra_tokens:
@@ -109,7 +130,21 @@ class WorldProcess(Shell):
             return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= self.alive, timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
 
     def _membership(self, world_time: float) -> bool:
-        """Apply the liveliness changes that came; True if the set of drones or hunters changed."""
+        """Apply the liveliness and radio changes that came; True if the set of drones or hunters changed."""
+        return self._liveliness(world_time) | self._radio(world_time)
+
+    def _radio(self, world_time: float) -> bool:
+        with self._lock:
+            airborne, self._airborne = self._airborne, {}
+        changed = False
+        for agent, up in sorted(airborne.items()):
+            if self.source.set_airborne(agent, up):
+                self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "airborne" if up else "down"})
+                log.info("agent %d's drone %s", agent, "flies: it hunts" if up else "does not fly: it is an obstacle")
+                changed = True
+        return changed
+
+    def _liveliness(self, world_time: float) -> bool:
         src = self.source
         changed = False
         while True:
@@ -131,6 +166,19 @@ class WorldProcess(Shell):
 
     def run(self, stopper: Stopper) -> dict:
         src = self.source
+        poses_done = threading.Event()
+        forward = threading.Thread(target=self._forward_poses, args=(poses_done,), daemon=True)
+        if src.poses() is not None:
+            forward.start()
+        try:
+            return self._run(stopper)
+        finally:
+            poses_done.set()
+            if forward.is_alive():
+                forward.join()
+
+    def _run(self, stopper: Stopper) -> dict:
+        src = self.source
         world = src.state()
         self.referee.start(world)
         started = time.monotonic()
@@ -144,9 +192,6 @@ class WorldProcess(Shell):
                 self._tick, self._answers = world.tick, {}
                 self._published_at = time.monotonic()
             self._pub.put(world.pack())
-            poses = src.poses()
-            if poses is not None:
-                self.session.put(self.keys.world_poses, pack({"schema": POSES_SCHEMA, "tick": world.tick, "bodies": poses}))
             if self.lockstep:
                 with self._lock:
                     ok = self._lock.wait_for(
@@ -200,7 +245,7 @@ def make_source(args, scenario: Scenario | None) -> tuple[WorldSource, list[int]
         ids = range(len(scenario.agents)) if args.wait_agents is None else range(args.wait_agents)
         return Simulator(scenario, dt=args.dt, alpha=args.alpha), list(ids)
     from world import robots
-    from world.mocap import MocapReader, MocapSource, mock_bodies
+    from world.mocap import MocapReader, MocapSource, RehearsalReader, mock_bodies
 
     config = robots.load(args.robots)
     options = dict(args.mocap_option)
@@ -208,7 +253,11 @@ def make_source(args, scenario: Scenario | None) -> tuple[WorldSource, list[int]
         options.setdefault("hostname", args.mocap_host)
     if args.mocap_type == "mock":
         options.setdefault("rigid_bodies", mock_bodies(config))
-    source = MocapSource(config, MocapReader(args.mocap_type, options, connect_timeout=args.mocap_timeout), dt=args.dt)
+    if args.mocap_type == "rehearsal":
+        reader = RehearsalReader(args.mocap_host or "", connect_timeout=args.mocap_timeout)
+    else:
+        reader = MocapReader(args.mocap_type, options, connect_timeout=args.mocap_timeout)
+    source = MocapSource(config, reader, dt=args.dt)
     ids = [r.agent_id for r in config.robots] if args.wait_agents is None else list(range(args.wait_agents))
     return source, ids
 

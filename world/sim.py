@@ -151,7 +151,10 @@ class Simulator:
             self.obstacle_positions, self.obstacle_velocities = move_obstacles(
                 self.obstacle_positions, self.obstacle_velocities, self.obstacle_radii, self.scenario.arena, self.dt)
 
-    def poses(self) -> None:
+    def set_airborne(self, agent_id: int, airborne: bool) -> bool:
+        return False  # no radio: every drone flies
+
+    def poses(self, timeout: float = 0.0) -> None:
         return None  # simulated drones need no extpos
 
     def close(self) -> None:

@@ -40,8 +40,13 @@ class WorldSource(Protocol):
     def add_agent(self, agent_id: int, position: np.ndarray) -> None:
         """A new agent: its drone takes off at `position` and hunts (a source may refuse an unknown robot)."""
 
-    def poses(self) -> dict[str, list[float]] | None:
-        """Every tracked rigid body's pose [x, y, z, qx, qy, qz, qw] for the radio's extpos; None: no bodies."""
+    def set_airborne(self, agent_id: int, airborne: bool) -> bool:
+        """The radio bridge says whether this robot's drone flies under its agent (only a flying one hunts);
+        True if that changed. The simulator has no radio: always False."""
+
+    def poses(self, timeout: float = 0.0) -> dict[str, list[float]] | None:
+        """The rigid bodies' poses [x, y, z, qx, qy, qz, qw] seen since the last call (waiting up to `timeout`
+        for a frame), for the radio's extpos at the capture rate; None: no bodies."""
 
     def close(self) -> None:
         """Release what the source holds (a motion-capture connection); idempotent."""
