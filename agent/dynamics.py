@@ -26,9 +26,17 @@ HEIGHT = 1.0  # m, default flight height held by the onboard z-distance controll
 # What the Crazyflie's firmware does on its own (crazyflie-firmware 2026.08; ../notes/crazyflie.md), shared by
 # the simulator and the rehearsal's firmware model so both brake and time out like the real drone:
 HOVER_VELOCITY_KP = 25.0  # deg per m/s: the velocity PID of its hover setpoint (platform_defaults_cf2.h PID_VEL_X_KP)
-HOVER_TILT_LIMIT_DEG = 20.0  # its roll/pitch limit in velocity control (PID_VEL_ROLL_MAX, PID_VEL_PITCH_MAX)
+HOVER_TILT_LIMIT_DEG = 20.0  # its roll/pitch limit in velocity control (posCtlPid.rLimit, pLimit; the radio sets 15)
 WATCHDOG_LEVEL_S = 0.5  # no setpoint for this long: the firmware levels (roll = pitch = 0, height held; supervisor.c)
 WATCHDOG_STOP_S = 2.0  # no setpoint for this long: motors off and Locked (a fall from the air)
+# How a drone is held (the radio bridge's hover setpoints, their tilt capped at MAX_TILT_DEG; the simulator
+# models it): the hover's velocity ramps from the drone's own to zero (`hold_velocity`) at this deceleration:
+# above the 70 % of the attitude limit (1.8 m/s^2) that the agents' brake filter keeps in reserve to stop short
+# of things, below the limit itself (2.57 m/s^2) so that a drone stopping ahead of another never out-brakes
+# what the other can follow (the firmware's plain zero-velocity hover brakes at up to 20 deg, 3.4 m/s^2, and
+# followers rear-end it).
+HOLD_DECELERATION = 2.0  # m/s^2
+HOLD_TAIL_S = 0.35  # s: the last HOLD_DECELERATION * HOLD_TAIL_S m/s of a hold go exponentially (no swing back)
 
 
 def continuous_model(alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
@@ -77,12 +85,32 @@ class Drone:
     v_max: float = 1.5  # m/s
 
 
-def hover_input(velocity: np.ndarray) -> np.ndarray:
-    """The desired acceleration (..., 2) of the firmware's hover setpoint with zero velocity: per body axis,
-    tilt = -HOVER_VELOCITY_KP * v capped at HOVER_TILT_LIMIT_DEG, through eq. 1. `velocity` (..., 2) in the body
-    frame (the world frame at yaw 0); so it brakes a drone to a stop (ki = 1 of the firmware's PID left out)."""
-    tilt = np.clip(-HOVER_VELOCITY_KP * np.asarray(velocity, dtype=float), -HOVER_TILT_LIMIT_DEG, HOVER_TILT_LIMIT_DEG)
-    return G * np.radians(tilt)
+def hover_input(velocity: np.ndarray, setpoint: np.ndarray | float = 0.0, limit_deg=HOVER_TILT_LIMIT_DEG) -> np.ndarray:
+    """The desired acceleration (..., 2) of the firmware's hover setpoint: per body axis, tilt =
+    HOVER_VELOCITY_KP * (setpoint - velocity) capped at `limit_deg` (pitch limit for x, roll limit for y),
+    through eq. 1. Velocities (..., 2) in the body frame (the world frame at yaw 0); the ki = 1 of the
+    firmware's PID is left out."""
+    error = np.asarray(setpoint, dtype=float) - np.asarray(velocity, dtype=float)
+    limit = np.asarray(limit_deg, dtype=float)
+    return G * np.radians(np.clip(HOVER_VELOCITY_KP * error, -limit, limit))
+
+
+def hold_velocity(start: np.ndarray, t, deceleration: float = HOLD_DECELERATION, tail: float = HOLD_TAIL_S) -> np.ndarray:
+    """The hover setpoint's velocity (..., 2) t s into a hold begun at velocity `start`: the drone is to slow at
+    `deceleration`, its last `deceleration * tail` m/s going exponentially (time constant `tail`), so it comes
+    to rest without swinging back. The firmware's velocity PID has no feedforward and lags a falling setpoint
+    by (its rate of fall) / (g kp): the setpoint leads by that much."""
+    start = np.asarray(start, dtype=float)
+    t = np.asarray(t, dtype=float)[..., None]
+    speed = np.linalg.norm(start, axis=-1, keepdims=True)
+    knee = deceleration * tail
+    t_knee = np.maximum(0.0, (speed - knee) / deceleration)
+    tail_speed = np.minimum(speed, knee) * np.exp(-np.maximum(t - t_knee, 0.0) / tail)
+    ramp = t < t_knee
+    ref = np.where(ramp, speed - deceleration * t, tail_speed)
+    fall = np.where(ramp, deceleration, tail_speed / tail)
+    lead = np.maximum(0.0, ref - fall / (G * math.radians(HOVER_VELOCITY_KP)))
+    return start * lead / np.maximum(speed, 1e-9)
 
 
 def acceleration_to_setpoint(

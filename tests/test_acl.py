@@ -67,11 +67,41 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
         router.close()
 
 
+def test_only_the_pilot_can_stop_the_drones_and_only_the_radio_says_what_they_do(tmp_path):
+    port = free_port()
+    files = generate(str(tmp_path), 1, prefix="hunt", host="127.0.0.1", port=port)
+    router = open_cfg(files[0])
+    try:
+        radio = open_cfg(str(tmp_path / "radio.json5"))
+        asked = []
+        q = radio.declare_queryable("hunt/radio/stop", lambda query: (asked.append(1), query.reply(query.key_expr, b"landing")))
+        world = open_cfg(str(tmp_path / "world.json5"))
+        heard = []
+        sub = world.declare_subscriber("hunt/radio/status", lambda s: heard.append(s.payload.to_bytes()))
+        pilot, agent0 = open_cfg(str(tmp_path / "pilot.json5")), open_cfg(str(tmp_path / "agent-0.json5"))
+        time.sleep(0.5)
+        assert [r for r in agent0.get("hunt/radio/stop", timeout=1.0) if r.ok] == []  # an agent cannot land the swarm
+        assert [r for r in world.get("hunt/radio/stop", timeout=1.0) if r.ok] == []
+        assert asked == []
+        assert [r.ok.payload.to_bytes() for r in pilot.get("hunt/radio/stop", timeout=2.0) if r.ok] == [b"landing"]
+        agent0.put("hunt/radio/status", b"forged")
+        radio.put("hunt/radio/status", b"real")
+        time.sleep(0.5)
+        assert heard == [b"real"]
+        q.undeclare()
+        sub.undeclare()
+        for x in (agent0, pilot, world, radio):
+            x.close()
+    finally:
+        router.close()
+
+
 def test_acl_cli_writes_one_config_per_role(tmp_path):
     p = subprocess.run(HUNT + ["acl", "--agents", "3", "--out", str(tmp_path / "z")], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     names = sorted(f.name for f in (tmp_path / "z").iterdir())
-    assert {"router.json5", "world.json5", "coordinator.json5", "agent-0.json5", "agent-2.json5", "radio.json5", "users.txt"} <= set(names)
+    assert {"router.json5", "world.json5", "coordinator.json5", "agent-0.json5", "agent-2.json5", "radio.json5", "pilot.json5",
+            "users.txt"} <= set(names)
     assert oct((tmp_path / "z" / "users.txt").stat().st_mode)[-3:] == "600"
 
 

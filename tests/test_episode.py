@@ -123,3 +123,28 @@ def test_bad_param_values_are_one_clear_error(bad, capsys):
 def test_unwritable_plot_fails_before_the_episode(tmp_path, capsys):
     assert main(["sim", "--inprocess", "--plot", str(tmp_path / "missing" / "x.png")]) == 2
     assert "cannot write" in capsys.readouterr().err
+
+
+def test_a_silent_drone_does_what_the_firmware_does_and_a_held_one_brakes_no_harder_than_the_limit():
+    import numpy as np
+
+    from agent.dynamics import WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, max_acceleration
+    from agent.messages import Setpoint
+    from world.sim import Simulator
+
+    sim = Simulator(sc.generate("static", 0, 2, 0))
+    push = {i: Setpoint(i, 0, 0.0, 10.0, 0.0, 1.0) for i in (0, 1)}  # +x at 10 deg
+    for _ in range(10):
+        sim.step(push)
+    speeds = {0: [], 1: []}
+    for k in range(round(WATCHDOG_STOP_S / sim.dt) + 1):  # agent 0 silent, agent 1 held (its bridge hovers it)
+        sim.step({}, hover=frozenset({1}))
+        for i, a in enumerate(sim.agent_ids):
+            speeds[int(a)].append(float(sim.agents[i, 2]))
+        if k == round(WATCHDOG_LEVEL_S / sim.dt) - 2:
+            assert sim.inputs[0, 0] > 1.0  # still its last command
+    level = round(WATCHDOG_LEVEL_S / sim.dt) + 10  # its attitude lag settled
+    assert speeds[0][-1] == pytest.approx(speeds[0][level], abs=1e-3) and speeds[0][-1] > speeds[0][0]  # levelled: drifts on
+    assert list(sim.agent_ids) == [1] and sim.falls == [(pytest.approx(3.0, abs=0.11), 0)]  # motors off after 2 s: gone
+    held = np.array(speeds[1])
+    assert abs(held[-1]) < 0.1 and np.max(-np.diff(held)) / sim.dt < max_acceleration()  # braked, within the limit

@@ -13,6 +13,7 @@ from cflib.crazyflie.extpos import Extpos
 from cflib.crazyflie.localization import Localization
 from cflib.crazyflie.supervisor import Supervisor
 
+from agent.dynamics import max_acceleration
 from agent.messages import Setpoint
 from tools import radio
 from tools.firmware import SimCrazyflie
@@ -114,7 +115,9 @@ class Flight:
             seen = {i for i in self.drones if poses is True or (poses and i in poses)}
             if seen:
                 bodies = {self.link[i].robot.body: self.drones[i].pose() for i in seen}
-                self.bridge.on_poses(pack({"schema": POSES_SCHEMA, "tick": self.tick, "bodies": bodies}), "hunt/world/poses", self.t)
+                motion = {self.link[i].robot.body: [float(v) for v in self.drones[i].xy[2:6]] for i in seen}
+                self.bridge.on_poses(pack({"schema": POSES_SCHEMA, "tick": self.tick, "bodies": bodies, "motion": motion}),
+                                     "hunt/world/poses", self.t)
             if extra:
                 extra(self.t)
             if k % 10 == 0:
@@ -156,7 +159,7 @@ def test_waits_on_the_ground_until_its_pose_and_the_world_flow_then_takes_off_af
     f.run(1.5, agent=hold_still)
     d = f.drones[0]
     assert d.z == pytest.approx(CONFIG.height, abs=0.05) and d.state == "flying"
-    assert (d.params["stabilizer.estimator"][1], d.params["stabilizer.controller"][1]) == (2, 1)
+    assert {n: d.params[n][1] for n in radio.FIRMWARE_PARAMS} == pytest.approx(radio.FIRMWARE_PARAMS)
     order = [what for _, what in sorted(d.events) if what in ("extposes start", "param kalman.resetEstimation=1", "armed", "flying")]
     assert order == ["extposes start", "param kalman.resetEstimation=1", "armed", "flying"]
 
@@ -225,16 +228,42 @@ def test_slightly_beyond_the_limits_is_clamped_and_counted():
 def test_a_silent_agent_its_drone_brakes_holds_then_lands_where_it_is_unlocked():
     f = Flight()
     f.airborne(hold_still)
-    f.run(2.0, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 8.0, 0.0, 1.0))  # all three speed up along +x
-    fast = f.speed(0)
-    f.run(0.3 + 1.2, agent=lambda t, i, d: None if i == 0 else hold_still(t, i, d))
-    assert fast > 0.5 and f.link[0].state == "holding" and f.speed(0) < 0.1  # the firmware's hover is a brake
+    f.run(1.0, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 8.0, 0.0, 1.0))  # all three speed up along +x
+    fast, speeds = f.speed(0), []
+    f.run(0.3 + 1.2, agent=lambda t, i, d: None if i == 0 else hold_still(t, i, d), extra=lambda t: speeds.append(f.speed(0)))
+    assert fast > 1.0 and f.link[0].state == "holding" and f.speed(0) < 0.1  # the firmware's hover is a brake...
+    assert max(a - b for a, b in zip(speeds, speeds[1:])) / 0.01 < max_acceleration()  # ...no harder than any drone's
     where = f.drones[0].xy[0:2].copy()
     f.run(radio.LAND_AFTER_S + 3.5, agent=lambda t, i, d: None if i == 0 else hold_still(t, i, d))
     d = f.drones[0]
     assert f.link[0].state == "landed" and d.flight()["end"] == "landed" and np.hypot(*(d.xy[0:2] - where)) < 0.2
     f.run(radio.LANDED_LINGER_S + 1.0, agent=hold_still)
     assert d.state != "locked" and f.link[1].state == "flying"
+
+
+def test_an_agent_whose_token_goes_has_its_drone_hold_at_once_and_back_it_flies_again():
+    f = Flight()
+    f.airborne(hold_still)
+    f.run(radio.FIRST_SETPOINT_S, agent=hold_still)
+    f.bridge.on_alive("hunt/alive/agent/1", False, f.t)
+    assert f.link[1].state == "holding" and f.link[1].events[-1][2] == "agent 1 is gone"
+    n = f.drones[1].counts["zdistance"]
+    f.run(0.2, agent=hold_still)  # its last setpoints, still arriving, are not flown
+    assert f.drones[1].counts["zdistance"] == n and f.link[1].state == "holding" and f.link[0].state == "flying"
+    f.bridge.on_alive("hunt/alive/agent/1", True, f.t)
+    f.run(0.2, agent=hold_still)
+    assert f.link[1].state == "flying" and f.drones[1].counts["zdistance"] > n
+
+
+def test_a_hold_starts_from_the_worlds_estimate_of_the_drones_velocity_and_only_a_recent_sane_one():
+    link = DroneLink(CONFIG.robots[0], None, 1.0)
+    assert link.velocity_now(1.0) == (0.0, 0.0)
+    link.take_motion([1.0, 0.5, 2.0, 0.0], 1.0)
+    assert link.velocity_now(1.1) == pytest.approx((1.0 + 2.0 * 0.1, 0.5))
+    assert link.velocity_now(1.0 + radio.MAX_MOTION_AGE_S + 0.01) == (0.0, 0.0)
+    for junk in ([math.nan, 0, 0, 0], [1e9, 0, 0, 0], ["x", 0, 0, 0], None, [1, 2]):
+        link.take_motion(junk, 2.0)
+    assert link.motion[4] == 1.0
 
 
 def test_setpoints_again_after_a_short_silence_fly_on():
@@ -250,8 +279,8 @@ def test_setpoints_again_after_a_short_silence_fly_on():
 def test_the_world_dies_every_drone_is_still_in_1_5_s_and_down_in_6_s():
     f = Flight()
     f.airborne(hold_still)
-    f.run(2.0, agent=lambda t, i, d: Setpoint(i, 0, -6.0, 6.0, 0.0, 1.0))
-    assert min(f.speed(i) for i in f.drones) > 0.5
+    f.run(1.2, agent=lambda t, i, d: Setpoint(i, 0, -6.0, 6.0, 0.0, 1.0))
+    assert min(f.speed(i) for i in f.drones) > 1.4  # about the agents' speed limit
     kill = f.t
     f.run(1.5, world=False, poses=False, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
     assert max(f.speed(i) for i in f.drones) < 0.1
@@ -274,7 +303,7 @@ def test_a_world_stale_for_long_lands_everyone():
     f = Flight()
     f.airborne(hold_still)
     f.run(radio.WORLD_STALE_LAND_S - 0.5, stale=True, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
-    assert all(link.state == "flying" for link in f.link.values())
+    assert all(link.state == "holding" for link in f.link.values())
     f.run(1.0, stale=True, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))
     assert all(link.state == "landing" for link in f.link.values())
 

@@ -1,10 +1,12 @@
 """`hunt acl --agents N --out DIR [--tls --host H]`: Zenoh configurations that decide who may command a drone.
 
 Writes a router configuration with user/password authentication and access control (deny by default), one
-client configuration per role (world, coordinator, agent-<i>, recorder, radio) with its own credentials, the
-password dictionary, and with `--tls` a CA, the router's certificate and TLS endpoints (openssl). The rules:
-only agent i puts on `<p>/agent/i/**` (its setpoints, claims, status); only the world puts on `<p>/world/**`;
-only the coordinator answers `<p>/coordinator/**`; the radio and the recorder only listen.
+client configuration per role (world, coordinator, agent-<i>, recorder, radio, pilot) with its own
+credentials, the password dictionary, and with `--tls` a CA, the router's certificate and TLS endpoints
+(openssl). The rules: only agent i puts on `<p>/agent/i/**` (its setpoints, claims, status); only the world puts
+on `<p>/world/**`; only the coordinator answers `<p>/coordinator/**`; only the radio puts its drones' state on
+`<p>/radio/status` and answers `<p>/radio/stop`; only the pilot (`hunt stop --config pilot.json5`) asks it; the
+recorder only listens.
 Run the router with `hunt router --config DIR/router.json5` and each program with `--config DIR/<role>.json5`.
 """
 
@@ -30,8 +32,9 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
                   "declare_liveliness_subscriber": [f"{p}/alive/**"]}
     out = {
         "world": (
-            {"put": [f"{p}/world/**"], "declare_subscriber": [f"{p}/agent/*/setpoint"], "liveliness_token": [f"{p}/alive/world"], **listen_alive},
-            {"put": [f"{p}/agent/*/setpoint"], **hear_alive, "reply": [f"{p}/alive/**"]},
+            {"put": [f"{p}/world/**"], "declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/radio/status"],
+             "liveliness_token": [f"{p}/alive/world"], **listen_alive},
+            {"put": [f"{p}/agent/*/setpoint", f"{p}/radio/status"], **hear_alive, "reply": [f"{p}/alive/**"]},
         ),
         "coordinator": (
             {"declare_queryable": [f"{p}/coordinator/*"], "reply": [f"{p}/coordinator/*"], "declare_subscriber": [f"{p}/agent/*/claim"],
@@ -43,8 +46,14 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
             {"put": [f"{p}/**"], **hear_alive, "reply": [f"{p}/alive/**"]},
         ),
         "radio": (
-            {"declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/world/poses"]},
-            {"put": [f"{p}/agent/*/setpoint", f"{p}/world/poses"], **hear_alive},
+            {"declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"],
+             "put": [f"{p}/radio/status"], "declare_queryable": [f"{p}/radio/stop"], "reply": [f"{p}/radio/stop"], **listen_alive},
+            {"put": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"], "query": [f"{p}/radio/stop"], **hear_alive,
+             "reply": [f"{p}/alive/**"]},
+        ),
+        "pilot": (
+            {"query": [f"{p}/radio/stop"]},
+            {"reply": [f"{p}/radio/stop"], **hear_alive},
         ),
     }
     for i in range(n_agents):

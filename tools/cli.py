@@ -133,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     radio.add_argument("--robots", required=True, metavar="robots.toml",
                        help="robot config (examples/robots.toml); --config stays the Zenoh configuration, as everywhere")
     radio.add_argument("--robot", action="append", default=[], metavar="NAME", help="only these robots (this dongle's); repeatable")
-    radio.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="commands per second per drone (default 10)")
+    radio.add_argument("--rate", type=float, default=20.0, metavar="HZ",
+                       help="the bridge's tick: checks and repeated commands per second per drone (default 20)")
     radio.add_argument("--json", action="store_true", help="at exit, the per-drone report as one JSON line")
     _process_args(radio)
 
@@ -362,7 +363,7 @@ def cmd_rehearsal(args, scenario, params, params_argv, schedule) -> int:
             at = "" if f["time"] is None else f" at {f['time']:.1f} s"
             print(f"{f['name']}: {f['end']}{at} at ({f['position'][0]:.2f}, {f['position'][1]:.2f}), {f['collisions']} collisions")
         print(f"injected {[f['fault'] for f in result['injected']]}")
-    if result.get("interrupted"):
+    if result["ended_by"] == "signal":
         return 130
     return 0 if ended else 1
 

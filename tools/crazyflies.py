@@ -60,6 +60,7 @@ class Fleet:
         self.occluded: dict[str, float] = {}  # body: monotonic time it is seen again
         self.collisions = {name: 0 for name in self.drones}
         self._touching: set = set()
+        self.samples: list[tuple] = []
         self.lock = threading.Lock()
 
     def episode_time(self, now: float) -> float:
@@ -130,11 +131,16 @@ class Fleet:
                 bodies[f"obstacle{k}"] = [float(p[0]), float(p[1]), 0.0, *quaternion(0.0)]
             return {n: b for n, b in bodies.items() if self.occluded.get(n, -math.inf) <= now}
 
-    def trace_rows(self, now: float) -> list[str]:
+    def sample(self, now: float) -> None:
+        """One row per drone for the trace (written at the end, when episode times are known)."""
         with self.lock:
-            t = self.when(now)
-            return [f"{t:.3f},{n},{d.xy[0]:.4f},{d.xy[1]:.4f},{d.z:.4f},{d.xy[2]:.4f},{d.xy[3]:.4f},{math.degrees(d.yaw):.2f},{d.state}"
-                    for n, d in self.drones.items()]
+            self.samples += [(now, n, d.xy.copy(), d.z, d.yaw, d.state) for n, d in self.drones.items()]
+
+    def write_trace(self, path: str) -> None:
+        with open(path, "w") as f:
+            f.write("time,name,x,y,z,vx,vy,yaw_deg,state\n")
+            for now, n, xy, z, yaw, state in self.samples:
+                f.write(f"{self.when(now):.3f},{n},{xy[0]:.4f},{xy[1]:.4f},{z:.4f},{xy[2]:.4f},{xy[3]:.4f},{math.degrees(yaw):.2f},{state}\n")
 
     def flights(self, now: float) -> list[dict]:
         """Each drone's flight, its times in episode time."""
@@ -203,8 +209,8 @@ class Server:
                     for r in self.fleet.handle(key.data, CRTPPacket(header=raw[0], data=raw[1:]), time.monotonic()):
                         key.fileobj.sendto(bytes([r.header]) + bytes(r.data), addr)
 
-    def send_frame(self, frame: dict) -> None:
-        data = msgpack.packb(frame, use_bin_type=True)
+    def send_frame(self, frame: dict, at: float) -> None:
+        data = msgpack.packb({"time": at, "bodies": frame}, use_bin_type=True)
         for addr in list(self.clients):
             try:
                 self.mocap.sendto(data, addr)
@@ -252,24 +258,21 @@ def run(args) -> int:
     out({"ready": {"robots": args.out, "mocap": f"127.0.0.1:{server.mocap.getsockname()[1]}"}})
     threading.Thread(target=server.serve, args=(stopper,), daemon=True).start()
     threading.Thread(target=_commands, args=(fleet, stopper, out), daemon=True).start()
-    trace = open(args.trace, "w") if args.trace else None
-    if trace:
-        trace.write("time,name,x,y,z,vx,vy,yaw_deg,state\n")
     frame_every, next_frame, next_row = 1.0 / args.mocap_rate, now, now
     try:
         while not stopper.stopped:
             now = time.monotonic()
             fleet.advance(now)
             if now >= next_frame:
-                server.send_frame(fleet.frame(now))
+                server.send_frame(fleet.frame(now), now)
                 next_frame += frame_every * max(1, math.floor((now - next_frame) / frame_every) + 1)
-            if trace and now >= next_row:
-                trace.write("\n".join(fleet.trace_rows(now)) + "\n")
+            if args.trace and now >= next_row:
+                fleet.sample(now)
                 next_row = now + TRACE_EVERY
             stopper.wait(max(0.0, min(next_frame, now + PHYSICS_DT) - time.monotonic()))
     finally:
         server.close()
-        if trace:
-            trace.close()
+        if args.trace:
+            fleet.write_trace(args.trace)
     out({"flights": fleet.flights(time.monotonic())})
     return 0

@@ -51,6 +51,8 @@ PARAMS = (
     ("stabilizer", "estimator", 0x08, 0),  # 0 auto (complementary without a positioning deck), 1 complementary, 2 kalman
     ("stabilizer", "controller", 0x08, 0),  # 0 auto (PID), 1 PID, 2 Mellinger (ignores z-distance roll and pitch)
     ("stabilizer", "stop", 0x08, 0),  # nonzero: emergency stop
+    ("posCtlPid", "rLimit", 0x06, 20.0),  # deg, the roll and pitch limits of its velocity (hover) control
+    ("posCtlPid", "pLimit", 0x06, 20.0),
     ("locSrv", "extPosStdDev", 0x06, 0.01),
     ("locSrv", "extQuatStdDev", 0x06, 4.5e-3),
     ("kalman", "resetEstimation", 0x08, 0),
@@ -99,6 +101,7 @@ class SimCrazyflie:
         self.pose_at = -math.inf  # last extpose
         self.counts = {"zdistance": 0, "hover": 0, "stop": 0, "extpose": 0, "bad_extpose": 0, "ignored": 0}
         self.kalman_resets = 0
+        self.max_tilt = 0.0  # deg, the largest roll-and-pitch tilt it was sent
         self.took_off = False
         self.motors = False
         self.motors_off_at = start
@@ -202,6 +205,8 @@ class SimCrazyflie:
 
     def _accept(self, sp: tuple, now: float) -> None:
         self.counts[sp[0]] += 1
+        if sp[0] == "zdistance":
+            self.max_tilt = max(self.max_tilt, math.hypot(sp[1], sp[2]))
         if self.state == "locked":
             return
         self.setpoint, self.setpoint_at, self.relaxed = sp, now, False
@@ -284,7 +289,8 @@ class SimCrazyflie:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         v = self.xy[2:4] + self.drift  # what the estimator believes
         v_body = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
-        return hover_input(v_body - np.array(sp[1:3])), z_sp, yaw_rate
+        limit = (self.params["posCtlPid.pLimit"][1], self.params["posCtlPid.rLimit"][1])  # body x is pitch, y roll
+        return hover_input(v_body, np.array(sp[1:3]), limit), z_sp, yaw_rate
 
     def _fly(self, t: float, dt: float) -> None:
         kalman = self.params["stabilizer.estimator"][1] == 2
@@ -345,7 +351,8 @@ class SimCrazyflie:
             "name": self.name, "end": end, "time": at, "position": [round(where[0], 3), round(where[1], 3)],
             "locked": self.state == "locked", "took_off": self.took_off, "events": self.events,
             "setup": {"estimator": self.params["stabilizer.estimator"][1], "controller": self.params["stabilizer.controller"][1],
+                      "hover_tilt": [round(self.params[f"posCtlPid.{k}Limit"][1], 3) for k in "rp"],
                       "ext_pos_std": round(self.params["locSrv.extPosStdDev"][1], 6),
                       "ext_quat_std": round(self.params["locSrv.extQuatStdDev"][1], 6), "kalman_resets": self.kalman_resets},
-            "received": dict(self.counts),
+            "received": dict(self.counts), "max_tilt": round(self.max_tilt, 2),
         }

@@ -6,14 +6,16 @@ brakes and lands every drone where it is on Ctrl-C, SIGTERM or `hunt stop`. It e
 Per drone (`DroneLink`), in order: `waiting` on the ground (extposes stream; after `POSES_BEFORE_RESET_S` of
 them the Kalman filter is reset) -> `arming` -> `takeoff` (the firmware's hover setpoint, velocity held at
 zero, height ramped up) -> `flying` (the agent's roll and pitch with `send_zdistance_setpoint`) <-> `holding`
-(the firmware's hover setpoint: it brakes to a stop and holds) -> `landing` (hover setpoints, height ramped
-down, so it descends braked, where it is) -> `landed`; `lost` when cflib reports the link gone. Landed and lost
+(the firmware's hover setpoint, its velocity ramped from the drone's own to zero at HOLD_DECELERATION: it
+brakes to a stop and holds there; agent/dynamics.py) -> `landing` (the same, height ramped down: it descends
+braked, where it is) -> `landed`; `lost` when cflib reports the link gone. Landed and lost
 are final: a drone a failsafe put down stays down until the bridge is restarted.
 
 Safety rules, per drone:
-- no setpoint from its agent for `SILENCE_S`, no pose of its body for `POSE_SILENCE_S`, or no world state for
-  `WORLD_SILENCE_S`: it holds; its agent silent `LAND_AFTER_S` more, its pose missing `POSE_LAND_S`, the world
-  silent `WORLD_LAND_S` or flagged stale `WORLD_STALE_LAND_S`: it lands. An agent's "hover" setpoint is a hold.
+- no setpoint from its agent for `SILENCE_S` (or its agent's liveliness token gone: at once), no pose of its
+  body for `POSE_SILENCE_S`, or no world state for `WORLD_SILENCE_S`: it holds; its agent silent `LAND_AFTER_S`
+  more, its pose missing `POSE_LAND_S`, the world silent `WORLD_LAND_S` or flagged stale `WORLD_STALE_LAND_S`:
+  it lands. An agent's "hover" setpoint holds it.
 - roll or pitch beyond the attitude limit, or a yaw rate beyond `MAX_YAW_RATE`: clamped; beyond `OUT_OF_RANGE`
   times the limit, or not a number: the setpoint is refused (the last good one stands). Both are counted; a
   bad message never drops a connected drone, and a send that fails is counted, not fatal.
@@ -34,7 +36,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, setpoint_to_acceleration
+import numpy as np
+
+from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, setpoint_to_acceleration
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Stopper, open_session
 from world.messages import WorldState
@@ -46,7 +50,7 @@ log = logging.getLogger("hunt")
 SILENCE_S = 0.3  # agent's setpoints older than this: hold
 LAND_AFTER_S = 3.0  # holding for a silent agent this long: land
 FIRST_SETPOINT_S = 1.0  # just airborne: its agent (which hunts once the world counts the drone in) has this long
-POSE_SILENCE_S = 0.3  # its rigid body unseen this long: hold
+POSE_SILENCE_S = 0.2  # its rigid body unseen this long (20 frames at 100 Hz): hold
 POSE_LAND_S = 2.0  # unseen this long: land
 WORLD_SILENCE_S = 0.3  # no world state this long: hold
 WORLD_LAND_S = 1.0  # no world state this long: land
@@ -61,15 +65,18 @@ LAND_SETTLE_S = 1.5  # at height 0, at most this long before the motors stop
 CUT_Z = 0.08  # m (mocap): low enough to stop the motors
 MAX_YAW_RATE = 90.0  # deg/s
 OUT_OF_RANGE = 2.0  # beyond this many times a limit a setpoint is refused, not clamped
+MAX_MOTION_AGE_S = 0.5  # s: an older estimate of a drone's velocity is not used to start a hold
 MAX_POSITION = 1000.0  # m: a pose farther out is garbage
 STATUS_EVERY = 0.5  # s between status messages (and at every change)
 STOP_TIMEOUT = 15.0  # s the bridge waits for its drones to land before it lets go
 LANDED_LINGER_S = 2.5  # s after the last landing before the links close: the firmware counts a drone as flying
 # for 2 s after its motors stop, and the zero setpoint cflib's close_link sends would then lock it
 # The firmware set-up before anything flies (each write confirmed): the Kalman filter (the only estimator
-# that takes motion capture), the PID controller (Mellinger ignores z-distance roll and pitch), and
-# Crazyswarm2's standard deviations for mocap poses (crazyflie/config/crazyflies.yaml).
-FIRMWARE_PARAMS = {"stabilizer.estimator": 2, "stabilizer.controller": 1, "locSrv.extPosStdDev": 1e-3, "locSrv.extQuatStdDev": 0.05}
+# that takes motion capture), the PID controller (Mellinger ignores z-distance roll and pitch), the tilt of its
+# hover (velocity) control capped at the attitude limit (it is 20 deg), and Crazyswarm2's standard deviations
+# for mocap poses (crazyflie/config/crazyflies.yaml).
+FIRMWARE_PARAMS = {"stabilizer.estimator": 2, "stabilizer.controller": 1, "posCtlPid.rLimit": MAX_TILT_DEG,
+                   "posCtlPid.pLimit": MAX_TILT_DEG, "locSrv.extPosStdDev": 1e-3, "locSrv.extQuatStdDev": 0.05}
 FINAL = ("landed", "lost")
 AIRBORNE = ("takeoff", "flying", "holding", "landing")
 STATUS_SCHEMA = "hunt.radio_status/1"
@@ -117,6 +124,10 @@ class DroneLink:
     setpoint: Setpoint | None = None  # the last accepted one (clamped), in the agents' world frame
     setpoint_at: float = -math.inf
     grace_until: float = -math.inf
+    agent_gone: bool = False  # its agent's liveliness token went (a killed process: milliseconds)
+    motion: tuple | None = None  # (vx, vy, ax, ay, when): the world's estimate from the mocap (world/poses)
+    hold_since: float | None = None
+    hold_start: tuple = (0.0, 0.0)  # m/s, world frame: its velocity when the hold began
     pose_at: float = -math.inf
     streaming_since: float | None = None
     z: float | None = None  # m, the mocap height
@@ -147,7 +158,8 @@ class DroneLink:
     # --- in -----------------------------------------------------------------------------------------------------
 
     def take(self, sp: Setpoint, now: float) -> bool:
-        """An agent's setpoint: clamped, or refused if absurd; forwarded at once while flying."""
+        """An agent's setpoint: clamped, or refused if absurd; forwarded at once while flying (not while its
+        agent's token is gone: a setpoint still in flight from a dead agent)."""
         roll, c1 = bounded(sp.roll, self.max_tilt)
         pitch, c2 = bounded(sp.pitch, self.max_tilt)
         yaw_rate, c3 = bounded(sp.yaw_rate, MAX_YAW_RATE)
@@ -157,7 +169,7 @@ class DroneLink:
         self.clamped += c1 or c2 or c3
         self.setpoint = Setpoint(sp.agent_id, sp.tick, roll, pitch, yaw_rate, self.height, sp.mode)
         self.setpoint_at = now
-        if self.state == "flying":
+        if self.state == "flying" and not self.agent_gone and sp.mode != "hover":
             self._forward()
         return True
 
@@ -187,6 +199,15 @@ class DroneLink:
             self.streaming_since = now
         self.pose_at, self.z, self.yaw = now, z, heading(q)
 
+    def take_motion(self, m, now: float) -> None:
+        """The world's estimate of its velocity and acceleration [vx, vy, ax, ay]; nonsense is ignored."""
+        try:
+            vx, vy, ax, ay = (float(v) for v in m)
+        except (TypeError, ValueError):
+            return
+        if all(math.isfinite(v) for v in (vx, vy, ax, ay)) and math.hypot(vx, vy) < 10.0 and math.hypot(ax, ay) < 50.0:
+            self.motion = (vx, vy, ax, ay, now)
+
     # --- out ----------------------------------------------------------------------------------------------------
 
     def _call(self, fn, *values) -> bool:
@@ -203,14 +224,32 @@ class DroneLink:
         """A command to the drone (counted)."""
         self.sent += self._call(fn, *values)
 
-    def _hover(self, z: float) -> None:
-        """The firmware's hover: velocity held at zero with its own estimate, height z. It brakes and holds."""
+    def _hover(self, z: float, vx: float = 0.0, vy: float = 0.0) -> None:
+        """The firmware's hover setpoint: its velocity PID holds (vx, vy) (world frame, m/s) with its own
+        estimate, its height loop z."""
+        c, s = math.cos(math.radians(self.yaw)), math.sin(math.radians(self.yaw))
         self.z_cmd = z
-        self._send(self.cf.commander.send_hover_setpoint, 0.0, 0.0, 0.0, z)
+        self._send(self.cf.commander.send_hover_setpoint, c * vx + s * vy, -s * vx + c * vy, 0.0, z)  # body frame
+
+    def velocity_now(self, now: float) -> tuple[float, float]:
+        """The drone's velocity now, from the world's latest estimate (moved on by its acceleration); (0, 0),
+        a plain stop, with none from the last MAX_MOTION_AGE_S."""
+        if self.motion is None or now - self.motion[4] > MAX_MOTION_AGE_S:
+            return 0.0, 0.0
+        vx, vy, ax, ay, at = self.motion
+        return vx + ax * (now - at), vy + ay * (now - at)
+
+    def _hold(self, now: float, z: float) -> None:
+        """Brake to a stop (the hover's velocity ramped down from the drone's at the hold's start) and stay."""
+        if self.hold_since is None:
+            self.hold_since, self.hold_start = now, self.velocity_now(now)
+        vx, vy = hold_velocity(self.hold_start, now - self.hold_since)
+        self._hover(z, float(vx), float(vy))
 
     def _forward(self) -> None:
         sp = self.setpoint
-        if sp is None or sp.mode == "hover":
+        self.hold_since = None
+        if sp is None:
             self._hover(self.height)
             return
         u = setpoint_to_acceleration(sp.roll, sp.pitch)  # the agents' world frame
@@ -236,13 +275,16 @@ class DroneLink:
         reasons = [(f"no pose of {self.robot.body} for {pose:.1f} s", pose > POSE_SILENCE_S, pose > POSE_LAND_S),
                    (f"no world state for {silent:.1f} s", silent > WORLD_SILENCE_S, silent > WORLD_LAND_S),
                    (f"the world stale for {stale:.1f} s", stale > WORLD_STALE_LAND_S, stale > WORLD_STALE_LAND_S),
-                   (f"no setpoint from agent {self.robot.agent_id} for {agent:.1f} s", agent > SILENCE_S, agent > SILENCE_S + LAND_AFTER_S)]
+                   (f"no setpoint from agent {self.robot.agent_id} for {agent:.1f} s", agent > SILENCE_S, agent > SILENCE_S + LAND_AFTER_S),
+                   (f"agent {self.robot.agent_id} is gone", self.agent_gone, False)]
         for why, _, land in reasons:
             if land:
                 return why, True
         for why, hold, _ in reasons:
             if hold:
                 return why, False
+        if self.setpoint is not None and self.setpoint.mode == "hover":
+            return f"agent {self.robot.agent_id} hovers", False
         return "", False
 
     def tick(self, now: float, world: WorldView) -> None:
@@ -278,7 +320,7 @@ class DroneLink:
             elif why:
                 if s != "holding":
                     self._set("holding", now, why)
-                self._hover(self.height)
+                self._hold(now, self.height)
             else:
                 if s != "flying":
                     self._set("flying", now)
@@ -311,6 +353,7 @@ class DroneLink:
         elif self.state in ("takeoff", "flying", "holding"):
             self.land_from = self.z_cmd
             self._set("landing", now, why)
+            self._hold(now, self.z_cmd)
 
     def _descend(self, now: float) -> None:
         t = now - self.since
@@ -322,7 +365,7 @@ class DroneLink:
             self._send(self.cf.commander.send_notify_setpoint_stop)  # to the idle high-level commander: no watchdog lock
             self._set("landed", now)
         else:
-            self._hover(z)
+            self._hold(now, z)
 
     def lost(self, now: float, why: str) -> None:
         if self.state != "lost":
@@ -361,7 +404,7 @@ class RadioStatus:
 class Bridge:
     """Every drone of one radio: setpoints, poses and world states in from Zenoh, commands out."""
 
-    def __init__(self, config: RobotConfig, links: dict[int, DroneLink], rate: float = 10.0) -> None:
+    def __init__(self, config: RobotConfig, links: dict[int, DroneLink], rate: float = 20.0) -> None:
         self.config, self.links, self.period = config, links, 1.0 / rate
         self.by_body = {link.robot.body: link for link in links.values()}
         self.world = WorldView()
@@ -396,7 +439,7 @@ class Bridge:
     def on_poses(self, data: bytes, key: str, now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
         try:
-            bodies = decode(data, POSES_SCHEMA, lambda d: dict(d["bodies"]), "poses")
+            bodies, motion = decode(data, POSES_SCHEMA, lambda d: (dict(d["bodies"]), dict(d.get("motion", {}))), "poses")
         except MessageError as exc:
             self.drops.drop(key, str(exc))
             return
@@ -405,6 +448,7 @@ class Bridge:
                 link = self.by_body.get(name)
                 if link is not None:
                     link.pose(p, now)
+                    link.take_motion(motion.get(name), now)
 
     def on_world(self, data: bytes, key: str, now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
@@ -416,6 +460,15 @@ class Bridge:
         with self._lock:
             self.world.at = now
             self.world.stale_since = (self.world.stale_since or now) if stale else None
+
+    def on_alive(self, key: str, alive: bool, now: float | None = None) -> None:
+        """An agent's liveliness token came or went: a drone whose agent is gone holds at once."""
+        link = self.links.get(Keys.last_int(key))
+        if link is not None:
+            with self._lock:
+                link.agent_gone = not alive
+                if not alive and link.state == "flying":
+                    link.tick(time.monotonic() if now is None else now, self.world)
 
     def attach(self, link: DroneLink) -> None:
         """Follow what cflib says of this drone: the echoes of its Kalman reset, the loss of its link."""
@@ -585,6 +638,8 @@ def run(args) -> int:
                 session.declare_subscriber(keys.world_poses, lambda s: bridge.on_poses(s.payload.to_bytes(), str(s.key_expr))),
                 session.declare_subscriber(keys.world_state, lambda s: bridge.on_world(s.payload.to_bytes(), str(s.key_expr))),
                 session.declare_queryable(keys.radio_stop, on_stop),
+                session.liveliness().declare_subscriber(
+                    keys.alive_agents, lambda s: bridge.on_alive(str(s.key_expr), not str(s.kind).endswith("DELETE")), history=True),
             ]
             try:
                 bridge.run(stopper, lambda st: status.put(st.pack()))

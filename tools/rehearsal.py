@@ -45,6 +45,7 @@ class Rehearsal(Swarm):
         self.flights: list | None = None
         self.radio_report: dict | None = None
         self.hostile_sent = 0
+        self.ended_by = None
         self._tell = threading.Lock()
 
     def start(self, stopper: Stopper) -> None:
@@ -80,7 +81,8 @@ class Rehearsal(Swarm):
         a = self.args
         endpoint = a.connect[0] if a.connect else (a.listen or [f"unixsock-stream/{self.tmp}/router.sock"])[0]
         if not a.connect:
-            self.children["router"] = subprocess.Popen(hunt_command() + ["router", "--listen", endpoint, "--no-multicast-scouting"],
+            self.children["router"] = subprocess.Popen(hunt_command() + ["router", "--listen", endpoint, "--no-multicast-scouting",
+                                                                         "--prefix", a.prefix],
                                                        stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
         client = argparse.Namespace(**{**vars(a), "connect": [endpoint], "listen": [], "config": None})
         for _ in range(100):
@@ -133,13 +135,29 @@ class Rehearsal(Swarm):
             time.sleep(1.0 / HOSTILE_RATE)
         self.hostile_sent = k
 
+    def wait_summary(self, stopper: Stopper, timeout: float) -> dict | None:
+        """The world's summary: when it ends, or, once the bridge is gone (killed, or `hunt stop` put every drone
+        down), after the firmware had its say; then the world is stopped as a pilot would."""
+        world, radio = self.children["world"], self.children["radio"]
+        deadline = time.monotonic() + timeout
+        self.ended_by = "world"
+        while world.poll() is None and not stopper.stopped and time.monotonic() < deadline:
+            if radio.poll() is not None:
+                self.ended_by = "radio"
+                stopper.wait(WATCHDOG_SHOW)
+                break
+            time.sleep(0.05)
+        if stopper.stopped:
+            self.ended_by = "signal"
+        return super().wait_summary(stopper, 0.0)
+
     def wait_down(self, stopper: Stopper) -> None:
         """After the world: the bridge puts every drone down and exits; if it is gone, the firmware has its say."""
         radio = self.children["radio"]
         deadline = time.monotonic() + LAND_WAIT
         while radio.poll() is None and time.monotonic() < deadline and not stopper.stopped:
             time.sleep(0.1)
-        if radio.poll() not in (None, 0):
+        if radio.poll() not in (None, 0) and self.ended_by != "radio":
             stopper.wait(WATCHDOG_SHOW)
 
     def _stop_children(self) -> None:
@@ -205,6 +223,6 @@ def run(args, scenario, params, params_argv: list[str], faults) -> tuple[dict, b
     finally:
         r.stop()
     out = dict(summary or {})
-    out.update(rehearsal=True, injected=r.injected, processes=processes, flights=r.flights, radio=r.radio_report,
+    out.update(rehearsal=True, ended_by=r.ended_by, injected=r.injected, processes=processes, flights=r.flights, radio=r.radio_report,
                hostile_setpoints=r.hostile_sent)
     return out, summary is not None

@@ -65,9 +65,10 @@ def _read_frames(mocap_type: str, options: dict, conn) -> None:
     while True:
         try:
             mc.waitForNextFrame()
+            at = time.monotonic()
             frame = {n: (tuple(map(float, b.position)), (b.rotation.x, b.rotation.y, b.rotation.z, b.rotation.w))
                      for n, b in mc.rigidBodies.items()}
-            conn.send(("frame", frame))
+            conn.send(("frame", (at, frame)))
         except (BrokenPipeError, EOFError):
             return
         except Exception as exc:
@@ -84,9 +85,10 @@ class Frames:
         self.frames = 0
         self._new = threading.Condition()
 
-    def take(self, frame: dict) -> None:
-        """One frame: {body: ((x, y, z), (qx, qy, qz, qw))}."""
-        now = self.clock()
+    def take(self, frame: dict, at: float | None = None) -> None:
+        """One frame: {body: ((x, y, z), (qx, qy, qz, qw))}, taken at `at` (this clock; default: now). Stamped
+        where it was made, not where it arrived: a late or batched arrival would garble the velocities."""
+        now = self.clock() if at is None else at
         with self._new:
             self.frames += 1
             for name, (p, q) in frame.items():
@@ -105,15 +107,16 @@ class Frames:
 
 
 class MocapReader(Frames):
-    """Frames from a `motioncapture` connection in a child process; a thread here keeps the latest
-    (position, quaternion, arrival time) per body. Connecting is bounded by `connect_timeout`."""
+    """Frames from a `motioncapture` connection in a child process, stamped there as each comes (monotonic
+    time); a thread here keeps the latest (position, quaternion, time) per body. Connecting is bounded by
+    `connect_timeout`."""
 
-    def __init__(self, mocap_type: str, options: dict[str, str], clock=time.monotonic, connect_timeout: float = 10.0) -> None:
+    def __init__(self, mocap_type: str, options: dict[str, str], connect_timeout: float = 10.0) -> None:
         import multiprocessing as mp
 
         if mocap_type not in MOCAP_TYPES:
             raise ValueError(f"unknown motion capture type {mocap_type!r} (known: {', '.join(MOCAP_TYPES)})")
-        super().__init__(clock)
+        super().__init__(time.monotonic)
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_read_frames, args=(mocap_type, dict(options), child), daemon=True)
@@ -145,7 +148,7 @@ class MocapReader(Frames):
             if kind == "warning":
                 log.warning("motion capture: %s", what)
                 continue
-            self.take(what)
+            self.take(what[1], what[0])
 
     def close(self) -> None:
         if self._proc.is_alive():
@@ -158,16 +161,16 @@ class MocapReader(Frames):
 
 
 class RehearsalReader(Frames):
-    """Frames from the rehearsal's simulated drones (`hunt crazyflies`, at `host:port`): this reader asks for
-    them with a `hello` datagram every `HELLO_EVERY` s; each frame is one msgpack datagram
-    {body: [x, y, z, qx, qy, qz, qw]}."""
+    """Frames from the rehearsal's simulated drones (`hunt crazyflies`, at `host:port`, on this machine): this
+    reader asks for them with a `hello` datagram every `HELLO_EVERY` s; each frame is one msgpack datagram
+    {"time": monotonic time it was taken, "bodies": {body: [x, y, z, qx, qy, qz, qw]}}."""
 
     HELLO_EVERY = 0.5
 
-    def __init__(self, address: str, clock=time.monotonic, connect_timeout: float = 10.0) -> None:
+    def __init__(self, address: str, connect_timeout: float = 10.0) -> None:
         import msgpack
 
-        super().__init__(clock)
+        super().__init__(time.monotonic)
         host, _, port = address.rpartition(":")
         try:
             self._server = (host or "127.0.0.1", int(port))
@@ -198,11 +201,13 @@ class RehearsalReader(Frames):
             except (socket.timeout, OSError):
                 continue
             try:
-                frame = {str(n): (tuple(map(float, b[0:3])), tuple(map(float, b[3:7]))) for n, b in self._unpack(data).items()}
+                d = self._unpack(data)
+                frame = {str(n): (tuple(map(float, b[0:3])), tuple(map(float, b[3:7]))) for n, b in d["bodies"].items()}
+                at = float(d["time"])
             except Exception:
                 log.warning("motion capture: a frame that is not one (%d bytes): ignored", len(data))
                 continue
-            self.take(frame)
+            self.take(frame, at)
 
     def close(self) -> None:
         self._closed.set()
@@ -300,15 +305,16 @@ class MocapSource:
         self.tick += 1
         return self.state()
 
-    def poses(self, timeout: float = 0.0) -> dict[str, list]:
-        """The pose (x, y, z, qx, qy, qz, qw) of every body seen since the last call, for the radio bridge's
-        extpos (a lost body's old pose is not sent again); waits up to `timeout` for a new frame. One caller."""
+    def poses(self, timeout: float = 0.0) -> dict[str, tuple[list, list]]:
+        """Every body seen since the last call: its pose (x, y, z, qx, qy, qz, qw) for the radio bridge's extpos
+        (a lost body's old pose is not sent again) and its motion (vx, vy, ax, ay: how a hold starts); waits up
+        to `timeout` for a new frame. One caller."""
         self._frame = self.reader.wait_frame(self._frame, timeout)
         out = {}
         for n, b in self.reader.snapshot().items():
             if b[4] > self._posed.get(n, -np.inf):
                 self._posed[n] = b[4]
-                out[n] = [*map(float, b[0]), *map(float, b[3])]
+                out[n] = ([*map(float, b[0]), *map(float, b[3])], [float(b[1][0]), float(b[1][1]), float(b[2][0]), float(b[2][1])])
         return out
 
     def has_agent(self, agent_id: int) -> bool:

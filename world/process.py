@@ -36,7 +36,7 @@ from world.wire import MessageError, pack
 log = logging.getLogger("hunt")
 SUMMARY_SCHEMA = "hunt.summary/1"
 GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
-POSES_SCHEMA = "hunt.poses/1"  # {tick, bodies: {name: [x, y, z, qx, qy, qz, qw]}}: mocap poses for the radio's extpos
+POSES_SCHEMA = "hunt.poses/1"  # {tick, bodies: {name: [x, y, z, qx, qy, qz, qw]}, motion: {name: [vx, vy, ax, ay]}}: for the radio
 
 
 class WorldProcess(Shell):
@@ -116,7 +116,9 @@ class WorldProcess(Shell):
         while not done.is_set():
             poses = self.source.poses(timeout=0.1)
             if poses and not done.is_set():
-                self.session.put(self.keys.world_poses, pack({"schema": POSES_SCHEMA, "tick": self._tick, "bodies": poses}))
+                self.session.put(self.keys.world_poses, pack({"schema": POSES_SCHEMA, "tick": self._tick,
+                                                             "bodies": {n: p for n, (p, _) in poses.items()},
+                                                             "motion": {n: m for n, (_, m) in poses.items()}}))
 
     def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
         deadline = time.monotonic() + timeout

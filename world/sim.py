@@ -4,21 +4,23 @@ obstacles, and publishes the world state. A `world.source.WorldSource`, as the m
 Agents are integrated with the same drone model the agents use (agent.dynamics: the physics, shared so there
 is one copy of it), driven through the same setpoint conversion the radio would send. A silent drone does what
 the firmware does with the last command it got: it holds it, levels after `WATCHDOG_LEVEL_S` and stops its
-motors after `WATCHDOG_STOP_S` (it falls and is gone), unless it is told to hover: then it brakes with the
-firmware's own hover (`agent.dynamics.hover_input`), as the radio bridge commands for a silent or dead agent.
+motors after `WATCHDOG_STOP_S` (it falls and is gone), unless it is told to hover: then it is held as the radio
+bridge holds a drone of a silent or dead agent, the firmware's hover (`agent.dynamics.hover_input`) with its
+velocity ramped down from where the hold began (`hold_velocity`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, hover_input, setpoint_to_acceleration, step
+from agent.dynamics import ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, hold_velocity, hover_input, setpoint_to_acceleration, step
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
 
 TARGET_KEEP_OUT_MARGIN = 0.3  # m beyond the ring + agent radius that a constant-velocity target keeps from the walls
 LAND_AFTER = 3.0  # s a drone hovers without its agent before it lands and leaves the arena
+HOLD_STEP = 0.01  # s: the rate a held drone's hover loop is integrated at (the firmware's runs at 100 Hz and more)
 
 
 class Simulator:
@@ -41,6 +43,8 @@ class Simulator:
         self.obstacle_velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
         self.silent = np.zeros(n)  # s since each drone's last command (the firmware's setpoint age)
+        self.hold_since = np.full(n, np.nan)  # when each held drone's hold began (nan: not held)
+        self.hold_start = np.zeros((n, 2))  # and its velocity then
         self.falls: list[tuple[float, int]] = []  # (time, agent id): motors stopped by the firmware's watchdog
         self.target_keep_out = target_keep_out(scenario)
         self.tick = 0
@@ -90,14 +94,18 @@ class Simulator:
         """Integrate one tick; agents in `hover` (their setpoints stopped) brake like agentless drones."""
         got = self.apply(setpoints)
         idle = ~self.hunting | np.isin(self.agent_ids, list(hover))
-        if idle.any():
-            self.inputs[idle] = hover_input(self.agents[idle, 2:4])
+        fresh = idle & np.isnan(self.hold_since)
+        self.hold_since[fresh], self.hold_start[fresh] = self.time, self.agents[fresh, 2:4]
+        self.hold_since[~idle] = np.nan
         commanded = got | idle
         self.silent = np.where(commanded, 0.0, self.silent)
         level = self.silent > WATCHDOG_LEVEL_S - 1e-9
         if level.any():
             self.inputs[level] = 0.0
+        held = self.agents[idle]
         self.agents = step(self.agents, self.inputs, self.dt, self.alpha)
+        if idle.any():
+            self.agents[idle] = self._hold(held, self.hold_start[idle], self.time - self.hold_since[idle])
         self.silent = np.where(commanded, 0.0, self.silent + self.dt)
         self._move_obstacles()
         self.tick += 1
@@ -135,11 +143,21 @@ class Simulator:
         self.hunting = np.insert(self.hunting, order, True)
         self.hover_since = np.insert(self.hover_since, order, 0.0)
         self.silent = np.insert(self.silent, order, 0.0)
+        self.hold_since = np.insert(self.hold_since, order, np.nan)
+        self.hold_start = np.insert(self.hold_start, order, np.zeros(2), axis=0)
 
     def _land(self) -> None:
         gone = ~self.hunting & (self.time - self.hover_since >= LAND_AFTER - 1e-9)
         for agent_id in self.agent_ids[gone]:
             self.remove_agent(int(agent_id))
+
+    def _hold(self, states: np.ndarray, start: np.ndarray, since: np.ndarray) -> np.ndarray:
+        """Held drones over one tick: the firmware's hover loop runs fast (every HOLD_STEP s), not at the tick."""
+        n = max(1, round(self.dt / HOLD_STEP))
+        for k in range(n):
+            u = hover_input(states[:, 2:4], hold_velocity(start, since + k * self.dt / n), MAX_TILT_DEG)  # the bridge's cap
+            states = step(states, u, self.dt / n, self.alpha)
+        return states
 
     def _fall(self) -> None:
         for agent_id in self.agent_ids[self.silent > WATCHDOG_STOP_S - 1e-9]:
@@ -165,7 +183,7 @@ class Simulator:
         self.agent_ids, self.agents = self.agent_ids[keep], self.agents[keep]
         self.agent_radii, self.inputs = self.agent_radii[keep], self.inputs[keep]
         self.hunting, self.hover_since = self.hunting[keep], self.hover_since[keep]
-        self.silent = self.silent[keep]
+        self.silent, self.hold_since, self.hold_start = self.silent[keep], self.hold_since[keep], self.hold_start[keep]
 
 
 def target_keep_out(scenario: Scenario) -> float:

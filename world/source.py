@@ -44,9 +44,9 @@ class WorldSource(Protocol):
         """The radio bridge says whether this robot's drone flies under its agent (only a flying one hunts);
         True if that changed. The simulator has no radio: always False."""
 
-    def poses(self, timeout: float = 0.0) -> dict[str, list[float]] | None:
-        """The rigid bodies' poses [x, y, z, qx, qy, qz, qw] seen since the last call (waiting up to `timeout`
-        for a frame), for the radio's extpos at the capture rate; None: no bodies."""
+    def poses(self, timeout: float = 0.0) -> dict[str, tuple[list[float], list[float]]] | None:
+        """The rigid bodies seen since the last call (waiting up to `timeout` for a frame), for the radio at the
+        capture rate: ([x, y, z, qx, qy, qz, qw], [vx, vy, ax, ay]) each; None: no bodies."""
 
     def close(self) -> None:
         """Release what the source holds (a motion-capture connection); idempotent."""
