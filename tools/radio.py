@@ -42,6 +42,7 @@ from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Stopper, open_session
 from world.messages import WorldState
+from world.mocap import heading
 from world.process import POSES_SCHEMA
 from world.robots import Robot, RobotConfig
 from world.wire import BOOL, INT, STR, MessageError, array, decode, obj, pack
@@ -82,12 +83,6 @@ AIRBORNE = ("takeoff", "flying", "holding", "landing")
 STATUS_SCHEMA = "hunt.radio_status/1"
 STOP_SCHEMA = "hunt.stop/1"
 STOP_ACK_SCHEMA = "hunt.stop_ack/1"
-
-
-def heading(q) -> float:
-    """Yaw (deg) of a quaternion (qx, qy, qz, qw)."""
-    x, y, z, w = q
-    return math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 def bounded(value: float, limit: float) -> tuple[float | None, bool]:
@@ -298,7 +293,7 @@ class DroneLink:
             if why:
                 self._set("waiting", now, why)
             elif t >= ARM_S:
-                self._set("takeoff", now)
+                self._set("takeoff", now, f"heading {self.yaw:.1f} deg")
                 self._hover(0.0)
         elif s == "takeoff":
             why = self._not_ready(now, world)

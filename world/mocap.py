@@ -13,6 +13,7 @@ hunter but an obstacle to the others (`set_airborne`).
 from __future__ import annotations
 
 import logging
+import math
 import socket
 import threading
 import time
@@ -26,6 +27,12 @@ log = logging.getLogger("hunt")
 MOCAP_TYPES = ("optitrack", "vicon", "qualisys", "vrpn", "mock")  # libmotioncapture's; "rehearsal" is RehearsalReader
 STALE_S = 0.2  # s without a fresh frame of a needed body: stale
 SMOOTHING = 0.3  # low-pass weight of each new finite difference
+
+
+def heading(q) -> float:
+    """Yaw (deg) of a rigid body's quaternion (qx, qy, qz, qw): where its x axis points in the mocap frame."""
+    x, y, z, w = q
+    return math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 class Tracker:

@@ -270,8 +270,11 @@ def check(source) -> int:
     seen = source.reader.snapshot()
     cfg = source.config
     names = [r.body for r in cfg.robots] + [cfg.target.body] + [o.body for o in cfg.obstacles]
+    from world.mocap import heading
+
     for n in names:
-        print(f"{n}: " + (f"at ({seen[n][0][0]:.3f}, {seen[n][0][1]:.3f}, {seen[n][0][2]:.3f})" if n in seen else "MISSING"))
+        print(f"{n}: " + (f"at ({seen[n][0][0]:.3f}, {seen[n][0][1]:.3f}, {seen[n][0][2]:.3f}), heading {heading(seen[n][3]):.1f} deg"
+                          if n in seen else "MISSING"))
     return 0 if all(n in seen for n in names) else 1
 
 
