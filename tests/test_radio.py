@@ -164,6 +164,35 @@ def test_waits_on_the_ground_until_its_pose_and_the_world_flow_then_takes_off_af
     assert order == ["extposes start", "param kalman.resetEstimation=1", "armed", "flying"]
 
 
+def test_a_hiccup_in_the_poses_pauses_the_take_off_a_lasting_loss_lands_it():
+    f = Flight()
+    while f.link[0].state != "takeoff":
+        f.run(0.1, agent=hold_still)
+    f.run(0.6, agent=hold_still)
+    f.run(0.5, poses={1, 2}, agent=hold_still)  # cf1 unseen for 0.5 s mid-climb
+    assert f.link[0].state == "takeoff" and f.link[0].z_cmd < f.link[1].z_cmd - 0.1  # its climb paused
+    f.run(3.0, agent=hold_still)
+    assert f.link[0].state == "flying"
+    g = Flight()
+    while g.link[0].state != "takeoff":
+        g.run(0.1, agent=hold_still)
+    g.run(0.6, agent=hold_still)
+    g.run(radio.POSE_LAND_S + 0.2, poses={1, 2}, agent=hold_still)
+    assert g.link[0].state == "landing" and g.link[1].state == "flying"
+
+
+def test_a_hover_setpoint_left_from_before_the_take_off_does_not_keep_it_down():
+    f = Flight()
+    f.run(0.5, world=False, agent=lambda t, i, d: Setpoint(i, 0, 0.0, 0.0, 0.0, 1.0, "hover"))  # an agent without a world
+    for _ in range(100):
+        f.run(0.1)
+        if all(link.state in ("flying", "holding") for link in f.link.values()):
+            break
+    f.run(0.2)
+    assert all(link.state == "holding" and link.events[-1][2] == f"agent {i} hovers" for i, link in f.link.items())
+    assert all(d.took_off and d.z > 0.8 * CONFIG.height for d in f.drones.values())
+
+
 def test_a_positive_pitch_accelerates_toward_plus_x_and_the_firmware_model_is_the_other_way_round():
     f = Flight()
     f.airborne(hold_still)

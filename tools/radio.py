@@ -119,6 +119,7 @@ class DroneLink:
     setpoint: Setpoint | None = None  # the last accepted one (clamped), in the agents' world frame
     setpoint_at: float = -math.inf
     grace_until: float = -math.inf
+    ticked_at: float = -math.inf
     agent_gone: bool = False  # its agent's liveliness token went (a killed process: milliseconds)
     motion: tuple | None = None  # (vx, vy, ax, ay, when): the world's estimate from the mocap (world/poses)
     hold_since: float | None = None
@@ -255,52 +256,54 @@ class DroneLink:
     # --- the state machine --------------------------------------------------------------------------------------
 
     def _not_ready(self, now: float, world: WorldView) -> str:
-        """Why it must not (keep) taking off: its pose or the world is not flowing, or the world is stale."""
+        """Why it must not take off: its pose or the world is not flowing, or the world is stale."""
         if now - self.pose_at > POSE_SILENCE_S:
             return f"no pose of {self.robot.body} for {now - self.pose_at:.1f} s"
         if world.silent_for(now) > WORLD_SILENCE_S:
             return f"no world state for {world.silent_for(now):.1f} s"
         return "the world is stale" if world.stale_since is not None else ""
 
-    def _hold_reason(self, now: float, world: WorldView) -> tuple[str, bool]:
-        """(why it should hold, whether it should land) now; ("", False) when all is well."""
+    def _hold_reason(self, now: float, world: WorldView, flying: bool = True) -> tuple[str, bool]:
+        """(why it should hold, whether it should land) now; ("", False) when all is well. Its agent (silent,
+        gone or hovering) counts only once it flies."""
         pose, silent = now - self.pose_at, world.silent_for(now)
-        agent = now - self.setpoint_at if now > self.grace_until else 0.0
+        agent = now - self.setpoint_at if flying and now > self.grace_until else 0.0
         stale = now - world.stale_since if world.stale_since is not None else 0.0
         reasons = [(f"no pose of {self.robot.body} for {pose:.1f} s", pose > POSE_SILENCE_S, pose > POSE_LAND_S),
                    (f"no world state for {silent:.1f} s", silent > WORLD_SILENCE_S, silent > WORLD_LAND_S),
                    (f"the world stale for {stale:.1f} s", stale > WORLD_STALE_LAND_S, stale > WORLD_STALE_LAND_S),
                    (f"no setpoint from agent {self.robot.agent_id} for {agent:.1f} s", agent > SILENCE_S, agent > SILENCE_S + LAND_AFTER_S),
-                   (f"agent {self.robot.agent_id} is gone", self.agent_gone, False)]
+                   (f"agent {self.robot.agent_id} is gone", self.agent_gone and flying, False)]
         for why, _, land in reasons:
             if land:
                 return why, True
         for why, hold, _ in reasons:
             if hold:
                 return why, False
-        if self.setpoint is not None and self.setpoint.mode == "hover":
+        if flying and self.setpoint is not None and self.setpoint.mode == "hover":
             return f"agent {self.robot.agent_id} hovers", False
         return "", False
 
     def tick(self, now: float, world: WorldView) -> None:
         s, t = self.state, now - self.since
+        step, self.ticked_at = min(max(now - self.ticked_at, 0.0), 0.2), now
         if s in FINAL:
             return
         if s == "waiting":
             self._wait(now, world)
-        elif s == "arming":
-            why = self._not_ready(now, world)
-            if why:
+        elif s == "arming":  # a hiccup in the poses or the world only delays it; a lasting one stops it
+            why, lasting = self._hold_reason(now, world, flying=False)
+            if lasting:
                 self._set("waiting", now, why)
-            elif t >= ARM_S:
+            elif not why and world.stale_since is None and t >= ARM_S:
                 self._set("takeoff", now, f"heading {self.yaw:.1f} deg")
                 self._hover(0.0)
-        elif s == "takeoff":
-            why = self._not_ready(now, world)
-            if why:
+        elif s == "takeoff":  # the height ramp pauses on a hiccup; a lasting one lands it
+            why, lasting = self._hold_reason(now, world, flying=False)
+            if lasting:
                 self.land(now, why)
-            elif t < TAKEOFF_S:
-                self._hover(self.height * min(1.0, t / TAKEOFF_S))
+            elif why or self.z_cmd < self.height:
+                self._hover(self.z_cmd if why else min(self.height, self.z_cmd + self.height * step / TAKEOFF_S))
             elif self.z is not None and self.z < MIN_TAKEOFF * self.height:
                 log.warning("%s: still at %.2f m after the take-off (not armed? battery?): it stays down", self.robot.name, self.z)
                 self.land(now, "did not take off")
