@@ -26,11 +26,12 @@ import msgpack
 import numpy as np
 from cflib.crtp.crtpstack import CRTPPacket
 
+from agent.dynamics import bounce
 from tools.firmware import PHYSICS_DT, SimCrazyflie, quaternion
 from tools.net import Stopper
 from world import scenario_file
 from world.scenario import Scenario, target_state
-from world.sim import move_obstacles, target_keep_out
+from world.sim import target_keep_out
 
 TARGET_HEIGHT = 0.3  # m, where the target's markers are
 TRACE_EVERY = 0.05  # s between trace rows
@@ -95,8 +96,8 @@ class Fleet:
                 d.advance(now)
             t = self.episode_time(now)
             if t > self.episode and len(self.obstacles_r):
-                self.obstacles_p, self.obstacles_v = move_obstacles(self.obstacles_p, self.obstacles_v, self.obstacles_r,
-                                                                    self.scenario.arena, t - self.episode)
+                self.obstacles_p, self.obstacles_v = bounce(self.obstacles_p, self.obstacles_v, self.obstacles_r,
+                                                            self.scenario.arena, t - self.episode)
             self.episode = max(self.episode, t)
             self._count_collisions()
 

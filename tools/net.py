@@ -85,6 +85,7 @@ class Keys:
         self.alive_recorder = f"{p}/alive/recorder"
         self.radio_status = f"{p}/radio/status"
         self.radio_stop = f"{p}/radio/stop"
+        self.alive_viewer = f"{p}/alive/viewer"
         self.everything = f"{p}/**"
 
     def setpoint(self, agent_id: int) -> str:

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, hold_velocity, hover_input, setpoint_to_acceleration, step
+from agent.dynamics import (ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, bounce, hold_velocity, hover_input,
+                            setpoint_to_acceleration, step)
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
@@ -166,7 +167,7 @@ class Simulator:
 
     def _move_obstacles(self) -> None:
         if len(self.obstacle_radii):
-            self.obstacle_positions, self.obstacle_velocities = move_obstacles(
+            self.obstacle_positions, self.obstacle_velocities = bounce(
                 self.obstacle_positions, self.obstacle_velocities, self.obstacle_radii, self.scenario.arena, self.dt)
 
     def set_airborne(self, agent_id: int, airborne: bool) -> bool:
@@ -190,19 +191,6 @@ def target_keep_out(scenario: Scenario) -> float:
     """How far a constant-velocity target keeps from the walls: the ring, an agent and a margin."""
     ring = scenario.ring
     return ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
-
-
-def move_obstacles(p: np.ndarray, v: np.ndarray, radii: np.ndarray, arena, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Moving obstacles (M, 2) one step on, bouncing off the walls."""
-    p = p + dt * v
-    r = radii[:, None]
-    size = np.asarray(arena, dtype=float)[None, :]
-    low = p - r < 0
-    high = p + r > size
-    p = np.where(low, 2 * r - p, p)
-    p = np.where(high, 2 * (size - r) - p, p)
-    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
-    return p, v
 
 
 def spawn_point(scenario: Scenario, world: WorldState, clearance: float = 0.6, step_m: float = 0.5) -> np.ndarray:
