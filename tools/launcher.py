@@ -106,17 +106,22 @@ class Swarm:
             time.sleep(0.05)
         raise NetError(f"the {role} did not start" + (f" (exit code {self.children[role].poll()})" if self.children[role].poll() else ""))
 
-    def start(self, stopper: Stopper) -> None:
+    def start_watchers(self, stopper: Stopper) -> None:
+        """The recorder (`--record`) and the live view (`--foxglove`), each subscribed before the swarm starts."""
         a = self.args
-        self.start_router()
-        self.scenario_file = os.path.join(self.tmp, "scenario.toml")
-        scenario_file.save(self.scenario, self.scenario_file)
         if a.record:
             self.start_recorder(stopper)
         if a.foxglove:
             self.spawn("viewer", ["--foxglove", a.foxglove])
             self.wait_token("viewer", Keys(a.prefix).alive_viewer, stopper)
             print(f"hunt sim: live in Foxglove: Open connection, ws://{a.foxglove}", file=sys.stderr, flush=True)
+
+    def start(self, stopper: Stopper) -> None:
+        a = self.args
+        self.start_router()
+        self.scenario_file = os.path.join(self.tmp, "scenario.toml")
+        scenario_file.save(self.scenario, self.scenario_file)
+        self.start_watchers(stopper)
         clock = ["--lockstep"] if a.lockstep else []
         self.spawn("coordinator", clock)
         for i in range(len(self.scenario.agents)):
@@ -266,6 +271,13 @@ class StatusLine:
                     last = time.monotonic()
                     self.bar.set_description_str(status_text(agents))
 
+    @classmethod
+    def on_terminal(cls, session, args) -> "StatusLine | None":
+        """A status line if both outputs are a terminal and no `--json` was asked; else None."""
+        if args.json or not (sys.stdout.isatty() and sys.stderr.isatty()):
+            return None
+        return cls(session, Keys(args.prefix))
+
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
@@ -293,8 +305,7 @@ def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> 
     status = None
     try:
         swarm.start(stopper)
-        if not args.json and sys.stdout.isatty() and sys.stderr.isatty():
-            status = StatusLine(swarm.session, Keys(args.prefix))
+        status = StatusLine.on_terminal(swarm.session, args)
         fault_thread = threading.Thread(target=swarm.run_faults, args=(faults, stopper), daemon=True)
         fault_thread.start()
         limit = scenario.time_limit + args.hold

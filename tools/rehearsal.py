@@ -1,7 +1,7 @@
 """`hunt sim --rehearsal`: a whole real flight with simulated Crazyflies instead of radios and motion capture.
 
 Every program of a real flight runs unchanged, in the order docs/deploy.md gives: `hunt router`, (`hunt
-record`), `hunt coordinator`, the agents, `hunt radio` (its drones connect over cflib's udp:// driver and wait
+record`, `hunt view`), `hunt coordinator`, the agents, `hunt radio` (its drones connect over cflib's udp:// driver and wait
 on the ground), then `hunt world --source mocap --mocap-type rehearsal` (the poses flow: the drones take off).
 `hunt crazyflies` stands in for the hardware: the firmware model of each drone (tools/firmware.py) takes the
 CRTP packets cflib builds, and the motion capture reports where they fly. This conductor follows the episode
@@ -23,7 +23,7 @@ import threading
 import time
 
 from agent.messages import Setpoint
-from tools.launcher import GRACE, Swarm, hunt_command
+from tools.launcher import GRACE, StatusLine, Swarm, hunt_command
 from tools.net import Keys, NetError, Stopper, open_session
 from tools.radio import STOP_TIMEOUT
 from world import scenario_file
@@ -63,8 +63,7 @@ class Rehearsal(Swarm):
         if ready is None or "ready" not in ready:
             raise RuntimeError("the simulated drones (hunt crazyflies) did not start")
         self.start_router()
-        if a.record:
-            self.start_recorder(stopper)
+        self.start_watchers(stopper)
         self.spawn("coordinator", [])
         for i in range(len(self.scenario.agents)):
             if i not in a.external_agent:
@@ -212,15 +211,18 @@ def run(args, scenario, params, params_argv: list[str], faults) -> tuple[dict, b
     stopper = Stopper()
     r = Rehearsal(args, scenario, params_argv)
     r.dt, r.alpha = params.dt, params.alpha
-    summary = None
+    summary, status = None, None
     try:
         r.start(stopper)
+        status = StatusLine.on_terminal(r.session, args)
         threading.Thread(target=r.run_faults, args=(faults, stopper), daemon=True).start()
         limit = scenario.time_limit + SETUP_S + args.hold
         summary = r.wait_summary(stopper, timeout=limit * 2 + 60)
         r.wait_down(stopper)
         processes = len(r.children) + 1  # and the drones
     finally:
+        if status is not None:
+            status.close()
         r.stop()
     out = dict(summary or {})
     out.update(rehearsal=True, ended_by=r.ended_by, injected=r.injected, processes=processes, flights=r.flights, radio=r.radio_report,
