@@ -13,6 +13,7 @@ import threading
 import time
 
 import msgpack
+import numpy as np
 import pytest
 
 from tests.test_distributed import HUNT, ROOT, client, leftovers, prefix
@@ -73,6 +74,29 @@ def test_a_rehearsal_hunt_captures_and_every_drone_lands_also_turned_30_deg_occl
     states = [e[1:] for e in radio["cf2"]["events"]]
     held = next(i for i, (s, why) in enumerate(states) if s == "holding" and "no pose of cf2" in why)
     assert states[held + 1][0] == "flying" and [s for s, _ in states].count("landing") == 1
+
+
+@pytest.mark.slow
+def test_a_drone_standing_30_deg_off_flies_its_agents_world_frame_command(tmp_path):
+    """What the drone's true heading makes of each z-distance setpoint it flies (the trace's ux, uy) against
+    the agent's own world-frame command (its setpoints, heard on the network): the same direction, not 30 deg off."""
+    from agent.dynamics import setpoint_to_acceleration
+    from tests.test_distributed import swarm_with_listener
+
+    trace = tmp_path / "trace.csv"
+    code, result, heard = swarm_with_listener(tmp_path, "--rehearsal", *SMALL, "--heading", "cf1=30", "--trace", str(trace))
+    assert code == 0 and result["captured"] and result["collisions"] == 0 and all_down_unlocked(result)
+    said = [(t, setpoint_to_acceleration(sp["roll"], sp["pitch"])) for _, t, sp in heard.setpoints if sp["id"] == 1]
+    flown = [(float(r["time"]), np.array([float(r["ux"]), float(r["uy"])])) for r in csv.DictReader(open(trace))
+             if r["name"] == "cf1" and r["ux"] != "nan"]
+    off = []
+    for t, u in flown:
+        if np.hypot(*u) > 0.5:  # a clear direction: the nearest of the agent's commands around then
+            near = [v for s, v in said if abs(s - t) < 0.3 and np.hypot(*v) > 0.25]
+            if near:
+                off.append(min(abs(math.degrees(math.atan2(u[0] * v[1] - u[1] * v[0], u @ v))) for v in near))
+    assert len(off) > 40 and np.median(off) < 2.0 and np.percentile(off, 90) < 10.0, (len(off), np.median(off))
+    assert abs(float(next(r for r in csv.DictReader(open(trace)) if r["name"] == "cf1")["yaw_deg"]) - 30.0) < 1e-6
 
 
 @pytest.mark.slow

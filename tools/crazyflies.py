@@ -135,13 +135,15 @@ class Fleet:
     def sample(self, now: float) -> None:
         """One row per drone for the trace (written at the end, when episode times are known)."""
         with self.lock:
-            self.samples += [(now, n, d.xy.copy(), d.z, d.yaw, d.state) for n, d in self.drones.items()]
+            self.samples += [(now, n, d.xy.copy(), d.z, d.yaw, d.state, d.commanded()) for n, d in self.drones.items()]
 
     def write_trace(self, path: str) -> None:
+        """One row per drone and sample; ux, uy: the world-frame acceleration its z-distance setpoint asks for."""
         with open(path, "w") as f:
-            f.write("time,name,x,y,z,vx,vy,yaw_deg,state\n")
-            for now, n, xy, z, yaw, state in self.samples:
-                f.write(f"{self.when(now):.3f},{n},{xy[0]:.4f},{xy[1]:.4f},{z:.4f},{xy[2]:.4f},{xy[3]:.4f},{math.degrees(yaw):.2f},{state}\n")
+            f.write("time,name,x,y,z,vx,vy,yaw_deg,state,ux,uy\n")
+            for now, n, xy, z, yaw, state, u in self.samples:
+                f.write(f"{self.when(now):.3f},{n},{xy[0]:.4f},{xy[1]:.4f},{z:.4f},{xy[2]:.4f},{xy[3]:.4f},{math.degrees(yaw):.2f},{state},"
+                        f"{u[0]:.4f},{u[1]:.4f}\n")
 
     def flights(self, now: float) -> list[dict]:
         """Each drone's flight, its times in episode time."""

@@ -292,6 +292,19 @@ class SimCrazyflie:
         limit = (self.params["posCtlPid.pLimit"][1], self.params["posCtlPid.rLimit"][1])  # body x is pitch, y roll
         return hover_input(v_body, np.array(sp[1:3]), limit), z_sp, yaw_rate
 
+    def _to_world(self, a_body: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([c * a_body[0] - s * a_body[1], s * a_body[0] + c * a_body[1]])
+
+    def commanded(self) -> tuple[float, float]:
+        """The world-frame acceleration its z-distance setpoint asks for now, as its true heading turns it (nan
+        under any other setpoint): what the trace checks against the agent's command."""
+        command = self._command()
+        if command is None or self.state != "flying" or self.setpoint[0] != "zdistance":
+            return math.nan, math.nan
+        u = self._to_world(command[0])
+        return float(u[0]), float(u[1])
+
     def _fly(self, t: float, dt: float) -> None:
         kalman = self.params["stabilizer.estimator"][1] == 2
         if kalman and t - self.pose_at <= EXTPOSE_FRESH_S:
@@ -314,9 +327,7 @@ class SimCrazyflie:
             self.z = max(0.0, self.z + self.vz * dt)
             if self.z > AIRBORNE_Z:
                 self.took_off = True
-                c, s = math.cos(self.yaw), math.sin(self.yaw)
-                u = np.array([c * a_body[0] - s * a_body[1], s * a_body[0] + c * a_body[1]])
-                self.xy = step(self.xy, u, dt, ALPHA)
+                self.xy = step(self.xy, self._to_world(a_body), dt, ALPHA)
                 self.yaw += math.radians(yaw_rate) * dt
             else:
                 self.xy[2:] = 0.0
