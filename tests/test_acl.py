@@ -12,6 +12,8 @@ import zenoh
 from agent.messages import Setpoint
 from tests.test_distributed import HUNT, ROOT
 from tools.acl import generate
+from tools.radio import STOP_ACK_SCHEMA
+from world.wire import pack
 
 
 def free_port() -> int:
@@ -84,6 +86,15 @@ def test_only_the_pilot_can_stop_the_drones_and_only_the_radio_says_what_they_do
         assert [r for r in world.get("hunt/radio/stop", timeout=1.0) if r.ok] == []
         assert asked == []
         assert [r.ok.payload.to_bytes() for r in pilot.get("hunt/radio/stop", timeout=2.0) if r.ok] == [b"landing"]
+        q.undeclare()  # now as a pilot and an agent type it: `hunt stop --config ...`, against the bridge's answer
+        ack = pack({"schema": STOP_ACK_SCHEMA, "drones": ["cf1"], "host": "base"})
+        q = radio.declare_queryable("hunt/radio/stop", lambda query: (asked.append(2), query.reply(query.key_expr, ack)))
+        time.sleep(0.3)
+        stop = [subprocess.run(HUNT + ["stop", "--config", str(tmp_path / f"{role}.json5"), "--timeout", "1.5"], capture_output=True,
+                               text=True, cwd=ROOT, timeout=60) for role in ("agent-0", "pilot")]
+        assert stop[0].returncode == 1 and "no radio bridge answered" in stop[0].stderr and "Traceback" not in stop[0].stderr
+        assert stop[1].returncode == 0 and "landing: cf1 (hunt radio on base)" in stop[1].stdout, stop[1].stderr
+        assert asked == [1, 2]
         agent0.put("hunt/radio/status", b"forged")
         radio.put("hunt/radio/status", b"real")
         time.sleep(0.5)
