@@ -101,8 +101,8 @@ def test_hunt_world_and_hunt_radio_take_the_crazyswarm2_file():
     p = subprocess.run(HUNT + ["world", "--source", "mocap", "--mocap-type", "mock", "--robots", YAML, "--check"],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.splitlines() == ["cf1: at (-1.500, -1.500, 1.000)", "cf2: at (1.500, -1.500, 1.000)",
-                                     "cf3: at (0.000, 1.500, 1.000)", "target: at (0.000, 0.000, 1.000)"]
+    assert p.stdout.splitlines() == [f"{b}: at {xyz}, heading 0.0 deg" for b, xyz in (
+        ("cf1", "(-1.500, -1.500, 1.000)"), ("cf2", "(1.500, -1.500, 1.000)"), ("cf3", "(0.000, 1.500, 1.000)"), ("target", "(0.000, 0.000, 1.000)"))]
     p = subprocess.run(HUNT + ["radio", "--robots", YAML, "--robot", "cf4"], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode == 2 and "no robot named 'cf4'" in p.stderr  # disabled in the file
     p = subprocess.run(HUNT + ["radio", "--robots", YAML, "--robot", "cf1"], capture_output=True, text=True, cwd=ROOT, timeout=60)
