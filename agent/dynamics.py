@@ -18,11 +18,28 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from agent.kernels import jit, matmul
+
 ALPHA = 5.5759  # 1/s, Crazyflie 2.1 attitude + actuation lag (paper, Sec. II-A)
 G = 9.81  # m/s^2
 DT = 0.1  # s, default control period: the rate agents publish setpoints at
 MAX_TILT_DEG = 15.0  # attitude limit; g * 15 deg (linearised) = 2.57 m/s^2 of horizontal acceleration
 HEIGHT = 1.0  # m, default flight height held by the onboard z-distance controller
+
+# What the Crazyflie's firmware does on its own (crazyflie-firmware 2026.08; ../notes/crazyflie.md), shared by
+# the simulator and the rehearsal's firmware model so both brake and time out like the real drone:
+HOVER_VELOCITY_KP = 25.0  # deg per m/s: the velocity PID of its hover setpoint (platform_defaults_cf2.h PID_VEL_X_KP)
+HOVER_TILT_LIMIT_DEG = 20.0  # its roll/pitch limit in velocity control (posCtlPid.rLimit, pLimit; the radio sets 15)
+WATCHDOG_LEVEL_S = 0.5  # no setpoint for this long: the firmware levels (roll = pitch = 0, height held; supervisor.c)
+WATCHDOG_STOP_S = 2.0  # no setpoint for this long: motors off and Locked (a fall from the air)
+# How a drone is held (the radio bridge's hover setpoints, their tilt capped at MAX_TILT_DEG; the simulator
+# models it): the hover's velocity ramps from the drone's own to zero (`hold_velocity`) at this deceleration:
+# above the 70 % of the attitude limit (1.8 m/s^2) that the agents' brake filter keeps in reserve to stop short
+# of things, below the limit itself (2.57 m/s^2) so that a drone stopping ahead of another never out-brakes
+# what the other can follow (the firmware's plain zero-velocity hover brakes at up to 20 deg, 3.4 m/s^2, and
+# followers rear-end it).
+HOLD_DECELERATION = 2.0  # m/s^2
+HOLD_TAIL_S = 0.35  # s: the last HOLD_DECELERATION * HOLD_TAIL_S m/s of a hold go exponentially (no swing back)
 
 
 def continuous_model(alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
@@ -44,30 +61,31 @@ def discrete_model(dt: float = DT, alpha: float = ALPHA) -> tuple[np.ndarray, np
     m[:6, :6] = a
     m[:6, 6:] = b
     e = expm(m * dt)
-    fx, fu = e[:6, :6], e[:6, 6:]
+    fx, fu = e[:6, :6].copy(), e[:6, 6:].copy()  # contiguous, so a kernel gets them without a copy
     fx.setflags(write=False)
     fu.setflags(write=False)
     return fx, fu
 
 
 def step(states: np.ndarray, u: np.ndarray, dt: float = DT, alpha: float = ALPHA) -> np.ndarray:
-    """Advance states (..., 6) under inputs (..., 2) held for dt."""
+    """Advance states (N, 6) or (6,) under inputs (N, 2) or (2,) held for dt."""
     fx, fu = discrete_model(dt, alpha)
-    return states @ fx.T + u @ fu.T
+    x, v = np.asarray(states, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    out = advance(np.ascontiguousarray(x.reshape(-1, 6)), np.ascontiguousarray(v.reshape(-1, 2)), fx.T, fu.T)
+    return out.reshape(x.shape)
+
+
+@jit
+def advance(states, u, fx_t, fu_t):
+    """eq. 5 with its matrices given (transposed): x' = F_x x + F_u u for every row of states (N, 6)."""
+    return matmul(states, fx_t) + matmul(u, fu_t)
 
 
 def bounce(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, arena: tuple[float, float], dt: float = DT):
     """One step of the obstacles' motion: constant velocity, reflected elastically off the walls (a circle that
     would cross a wall is mirrored back in and its velocity component flips). (M, 2), (M, 2), (M,) -> the same."""
-    p = positions + dt * velocities
-    v = velocities
-    r = radii[:, None]
-    size = np.asarray(arena, dtype=float)[None, :]
-    low = p - r < 0
-    high = p + r > size
-    p = np.where(low, 2 * r - p, p)
-    p = np.where(high, 2 * (size - r) - p, p)
-    v = np.where(low & (v < 0) | high & (v > 0), -v, v)
+    p, v = np.empty((len(radii), 2)), np.empty((len(radii), 2))
+    _bounce(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), p, v)
     return p, v
 
 
@@ -75,12 +93,40 @@ def obstacle_tracks(positions: np.ndarray, velocities: np.ndarray, radii: np.nda
                     steps: int, dt: float = DT) -> np.ndarray:
     """Positions (steps + 1, M, 2) at t = 0, dt, ..., steps dt, as `bounce` moves them."""
     out = np.empty((steps + 1, len(radii), 2))
-    out[0] = positions
-    p, v = positions, velocities
-    for k in range(steps):
-        p, v = bounce(p, v, radii, arena, dt)
-        out[k + 1] = p
+    _tracks(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), out)
     return out
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@jit
+def _bounce(p0, v0, radii, width, height, dt, p, v):
+    """`bounce` into p, v: per coordinate x = x0 + dt v0; inside out of the low wall, mirrored at r; out of the
+    high one (tested before the first mirror), mirrored at size - r; the velocity flips if it points out."""
+    for i in range(radii.shape[0]):
+        r = radii[i]
+        for d in range(2):
+            size = width if d == 0 else height
+            x = p0[i, d] + dt * v0[i, d]
+            low, high = x - r < 0, x + r > size
+            if low:
+                x = 2 * r - x
+            if high:
+                x = 2 * (size - r) - x
+            p[i, d] = x
+            w = v0[i, d]
+            v[i, d] = -w if (low and w < 0) or (high and w > 0) else w
+
+
+@jit
+def _tracks(p0, v0, radii, width, height, dt, out):
+    out[0] = p0
+    v, v_next = v0.copy(), np.empty_like(v0)
+    for k in range(out.shape[0] - 1):
+        _bounce(out[k], v, radii, width, height, dt, out[k + 1], v_next)
+        v, v_next = v_next, v
 
 
 def max_acceleration(max_tilt_deg: float = MAX_TILT_DEG, g: float = G) -> float:
@@ -96,6 +142,34 @@ class Drone:
     dt: float = DT  # s
     a_max: float = max_acceleration()  # m/s^2
     v_max: float = 1.5  # m/s
+
+
+def hover_input(velocity: np.ndarray, setpoint: np.ndarray | float = 0.0, limit_deg=HOVER_TILT_LIMIT_DEG) -> np.ndarray:
+    """The desired acceleration (..., 2) of the firmware's hover setpoint: per body axis, tilt =
+    HOVER_VELOCITY_KP * (setpoint - velocity) capped at `limit_deg` (pitch limit for x, roll limit for y),
+    through eq. 1. Velocities (..., 2) in the body frame (the world frame at yaw 0); the ki = 1 of the
+    firmware's PID is left out."""
+    error = np.asarray(setpoint, dtype=float) - np.asarray(velocity, dtype=float)
+    limit = np.asarray(limit_deg, dtype=float)
+    return G * np.radians(np.clip(HOVER_VELOCITY_KP * error, -limit, limit))
+
+
+def hold_velocity(start: np.ndarray, t, deceleration: float = HOLD_DECELERATION, tail: float = HOLD_TAIL_S) -> np.ndarray:
+    """The hover setpoint's velocity (..., 2) t s into a hold begun at velocity `start`: the drone is to slow at
+    `deceleration`, its last `deceleration * tail` m/s going exponentially (time constant `tail`), so it comes
+    to rest without swinging back. The firmware's velocity PID has no feedforward and lags a falling setpoint
+    by (its rate of fall) / (g kp): the setpoint leads by that much."""
+    start = np.asarray(start, dtype=float)
+    t = np.asarray(t, dtype=float)[..., None]
+    speed = np.linalg.norm(start, axis=-1, keepdims=True)
+    knee = deceleration * tail
+    t_knee = np.maximum(0.0, (speed - knee) / deceleration)
+    tail_speed = np.minimum(speed, knee) * np.exp(-np.maximum(t - t_knee, 0.0) / tail)
+    ramp = t < t_knee
+    ref = np.where(ramp, speed - deceleration * t, tail_speed)
+    fall = np.where(ramp, deceleration, tail_speed / tail)
+    lead = np.maximum(0.0, ref - fall / (G * math.radians(HOVER_VELOCITY_KP)))
+    return start * lead / np.maximum(speed, 1e-9)
 
 
 def acceleration_to_setpoint(

@@ -183,7 +183,7 @@ class AgentProcess(Shell):
         self.hovers = 0
         self.episode = 0  # the episode of the last state answered
         self.episode_over = False  # the world said the episode ended: hover quietly
-        self.timing: list[tuple[float, float]] = []  # (wake-up delay, compute) per answered tick, s
+        self.timing: list[tuple[float, float, float]] = []  # (wake-up delay, compute, own CPU) per answered tick, s
         self._answered: tuple | None = None  # ((episode, tick), setpoint bytes) of the last answer
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._status = session.declare_publisher(keys.status(agent_id))
@@ -308,9 +308,9 @@ class AgentProcess(Shell):
                     self.episode, self.episode_over = world.episode, False
                     self.hunter = Hunter(self.agent_id, self.params)
                     self.no_planning_until = 0.0
-                woke = time.perf_counter()
+                woke, cpu = time.perf_counter(), time.thread_time()
                 self.answer(world)
-                self.timing.append((woke - received, time.perf_counter() - woke))
+                self.timing.append((woke - received, time.perf_counter() - woke, time.thread_time() - cpu))
             elif repeat and self._answered is not None and self._answered[0] == done:
                 self._pub.put(self._answered[1])  # the world asked again: our answer (or our done) was lost
                 if self.table.sent_done is not None:
@@ -370,8 +370,10 @@ class AgentProcess(Shell):
     def report(self) -> None:
         if self.timing:
             t = np.asarray(self.timing) * 1e3
-            log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms, %d messages dropped",
-                     self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]), self.drops.count)
+            log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms "
+                     "(own CPU, without waiting for the turn or for a core: p50 %.2f ms p99 %.2f ms), %d messages dropped",
+                     self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]),
+                     *np.percentile(t[:, 2], [50, 99]), self.drops.count)
 
     def close(self) -> None:
         if self._entities:
@@ -392,9 +394,12 @@ def refuse_if_taken(session, keys: Keys, hello: Hello) -> None:
 
 
 def warm_up(params: Params) -> None:
-    """Run the core on a made-up arena (gains, imports, caches), so the first real tick is on time: agent 0
-    has an obstacle between it and its slot, so it plans, and on the second tick checks the longer exit window."""
+    """Run the core on a made-up arena (gains, imports, the compiled kernels: loaded from numba's cache, or
+    compiled into it), so the first real tick is on time: every agent's part of two ticks in priority order,
+    agents 0 and 2 with an obstacle between them and their slots, so they plan around each other and the
+    others' paths, and on the second tick check the longer exit window."""
     from coordinator.table import ReservationTable
+    from agent.hunter import ForecastCache
     from world.messages import Ring
 
     n = 5
@@ -407,9 +412,12 @@ def warm_up(params: Params) -> None:
         obstacle_positions=np.array([[6.5, 5.0], [3.5, 5.2]]), obstacle_velocities=np.zeros((2, 2)),
         obstacle_radii=np.array([0.4, 0.4]), agent_ids=np.arange(n), agent_states=states, agent_radii=np.full(n, 0.2),
     )
-    hunter = Hunter(0, params)
-    for _ in range(2):
-        hunter.act(world, hunter.prepare(world), ReservationTable())
+    cache, table = ForecastCache(), ReservationTable()
+    hunters = [Hunter(i, params, cache) for i in range(n)]
+    for tick in range(2):
+        w = replace(world, tick=tick)
+        for h, intent in sorted(((h, h.prepare(w)) for h in hunters), key=lambda hi: hi[1].priority):
+            h.act(w, intent, table)
     for k in range(1, 13):
         for dt in (params.dt, params.dt_plan):
             EncirclementLaw.build(k, params.weights, replace(params.drone, dt=dt))

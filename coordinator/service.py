@@ -18,7 +18,10 @@ import sys
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from agent.messages import ClaimOp, Hello, Roster
+from agent.planner import conflicts
 from coordinator.messages import REASONS
 from coordinator.turns import Rounds
 from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
@@ -271,6 +274,7 @@ class Coordinator(Shell):
 def run(args) -> int:
     stopper = Stopper()
     keys = Keys(args.prefix)
+    conflicts(np.zeros((1, 2), dtype=np.int64), np.zeros((1, 2), dtype=np.int64))  # the compiled check, loaded before announcing
     try:
         with open_session(args) as session, Coordinator(session, keys, args.lockstep, args.silent_after / 1e3,
                                                         args.turn_timeout / 1e3, args.lease) as coord:

@@ -16,6 +16,7 @@ from agent.messages import ClaimOp, Hello, Roster, Setpoint, Status, fingerprint
 from agent.params import Params
 from agent.planner import Claim
 from coordinator.messages import Decision, Grant, RoundRecord
+from tools.radio import STATES, RadioStatus
 from world.generator import generate
 from world.messages import Poses, WorldState, read_summary, summary_message
 from world.sim import Simulator
@@ -45,7 +46,8 @@ def samples() -> dict:
         "grant": (Grant.unpack, msgpack.unpackb(grant.pack())),
         "round": (RoundRecord.unpack, rec.to_dict()),
         "world": (WorldState.unpack, w.to_dict()),
-        "poses": (Poses.unpack, msgpack.unpackb(Poses(3, {"cf1": (1.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0)}, 7).pack())),
+        "poses": (Poses.unpack, msgpack.unpackb(Poses(3, {"cf1": (1.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0)}, 7, {"cf1": (0.5, 0.0, 1.0, 0.0)}).pack())),
+        "radio status": (RadioStatus.unpack, msgpack.unpackb(RadioStatus((("cf1", 0, "flying", True), ("cf2", 1, "landed", False))).pack())),
         "summary": (read_summary, msgpack.unpackb(summary_message({"captured": True, "sim_time": 8.7, "seed": 0}, 7))),
     }
 
@@ -90,6 +92,9 @@ def assert_within_bounds(name: str, m) -> None:
         assert len(m.agent_ids) == len(m.agent_states) == len(m.basis_agent_positions)
     elif name == "poses":
         assert all(len(p) == 7 and all(math.isfinite(x) for x in p) for p in m.bodies.values())
+        assert set(m.motion) <= set(m.bodies) and all(abs(v) <= 50 for mo in m.motion.values() for v in mo)
+    elif name == "radio status":
+        assert all(0 <= i <= 999 and s in STATES and isinstance(h, bool) and len(n) <= 64 for n, i, s, h in m.drones)
     elif name == "grant":
         assert all(c.priority[0] in (0, 1) for c in m.claims)
 
@@ -212,7 +217,21 @@ def test_a_world_state_out_of_bounds_is_refused():
 def test_poses_are_validated():
     for body in ([0, 0, 0, 0, 0, 0, 0], [1e4, 0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 1], [0, 0, math.nan, 0, 0, 0, 1]):
         with pytest.raises(MessageError):
-            Poses.unpack(pack({"schema": "hunt.poses/2", "episode": 1, "tick": 0, "bodies": {"cf1": body}}))
+            Poses.unpack(pack({"schema": "hunt.poses/2", "episode": 1, "tick": 0, "bodies": {"cf1": body}, "motion": {}}))
+    ok = [1.0, 0, 1.0, 0, 0, 0, 1]
+    assert Poses.unpack(pack({"schema": "hunt.poses/2", "episode": 1, "tick": 0, "bodies": {"cf1": ok}, "motion": {}})).bodies
+    for motion in ({"cf1": [11.0, 0, 0, 0]}, {"cf1": [0, 0, math.nan, 0]}, {"cf2": [0, 0, 0, 0]}, {"cf1": [0, 0, 0]}):
+        with pytest.raises(MessageError):
+            Poses.unpack(pack({"schema": "hunt.poses/2", "episode": 1, "tick": 0, "bodies": {"cf1": ok}, "motion": motion}))
+
+
+def test_radio_statuses_are_validated():
+    good = {"name": "cf1", "id": 0, "state": "flying", "hunting": True}
+    for bad in ({"state": "dancing"}, {"id": 5000}, {"id": -1}, {"hunting": 1}, {"name": "x" * 65}, {"id": 1.0}):
+        with pytest.raises(MessageError):
+            RadioStatus.unpack(pack({"schema": "hunt.radio_status/1", "drones": [dict(good, **bad)]}))
+    with pytest.raises(MessageError):
+        RadioStatus.unpack(pack({"schema": "hunt.radio_status/1", "drones": [good] * 65}))
 
 
 def test_the_simulator_clamps_what_a_drone_cannot_fly():

@@ -1,12 +1,14 @@
 """`hunt acl --agents N --out DIR [--tls --host H]`: Zenoh configurations that decide who may command a drone.
 
 Writes a router configuration with user/password authentication and access control (deny by default), one
-client configuration per role (world, coordinator, agent-<i>, recorder, viewer, radio) with its own credentials, the
-password dictionary, and with `--tls` a CA, the router's certificate and TLS endpoints (openssl). The rules:
-agent i speaks only as agent i, on every key: it puts only on `<p>/agent/i/**` (setpoints, claims, status,
-hello), asks only `<p>/coordinator/turn/i` and `<p>/coordinator/claim/i`, and holds only `<p>/alive/agent/i/**`;
-only the world puts on `<p>/world/**` and holds `<p>/alive/world/*`; only the coordinator answers
-`<p>/coordinator/*/*`, puts `<p>/coordinator/round` and holds `<p>/alive/coordinator/*`; the radio, the
+client configuration per role (world, coordinator, agent-<i>, recorder, viewer, radio, pilot) with its own
+credentials, the password dictionary, and with `--tls` a CA, the router's certificate and TLS endpoints
+(openssl). The rules: agent i speaks only as agent i, on every key: it puts only on `<p>/agent/i/**`
+(setpoints, claims, status, hello), asks only `<p>/coordinator/turn/i` and `<p>/coordinator/claim/i`, and holds
+only `<p>/alive/agent/i/**`; only the world puts on `<p>/world/**` and holds `<p>/alive/world/*`; only the
+coordinator answers `<p>/coordinator/*/*`, puts `<p>/coordinator/round` and holds `<p>/alive/coordinator/*`;
+only the radio puts its drones' state on `<p>/radio/status` and answers `<p>/radio/stop`; only the pilot
+(`hunt stop --config pilot.json5`) asks it; the
 recorder and the viewer only listen.
 Run the router with `hunt router --config DIR/router.json5` and each program with `--config DIR/<role>.json5`.
 """
@@ -32,7 +34,7 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
     hear_alive = {"liveliness_token": [f"{p}/alive/**"], "declare_subscriber": [f"{p}/**"], "declare_queryable": [f"{p}/**"],
                   "declare_liveliness_subscriber": [f"{p}/alive/**"]}
     queries = [f"{p}/coordinator/turn/*", f"{p}/coordinator/claim/*"]
-    to_world = [f"{p}/agent/*/setpoint", f"{p}/agent/*/status", f"{p}/agent/*/hello", f"{p}/coordinator/round"]
+    to_world = [f"{p}/agent/*/setpoint", f"{p}/agent/*/status", f"{p}/agent/*/hello", f"{p}/coordinator/round", f"{p}/radio/status"]
     to_coordinator = [f"{p}/agent/*/claim", f"{p}/agent/*/hello", f"{p}/world/state"]
     out = {
         "world": (
@@ -53,8 +55,14 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
             {"put": [f"{p}/**"], **hear_alive, "reply": [f"{p}/alive/**"]},
         ),
         "radio": (
-            {"declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/world/poses"]},
-            {"put": [f"{p}/agent/*/setpoint", f"{p}/world/poses"], **hear_alive},
+            {"declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"],
+             "put": [f"{p}/radio/status"], "declare_queryable": [f"{p}/radio/stop"], "reply": [f"{p}/radio/stop"], **listen_alive},
+            {"put": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"], "query": [f"{p}/radio/stop"], **hear_alive,
+             "reply": [f"{p}/alive/**"]},
+        ),
+        "pilot": (
+            {"query": [f"{p}/radio/stop"]},
+            {"reply": [f"{p}/radio/stop"], **hear_alive},
         ),
     }
     for i in range(n_agents):

@@ -40,6 +40,7 @@ RECEIVERS = {
     "coordinator/turn/*": ("coordinator",),
     "coordinator/claim/*": ("coordinator",),
     "coordinator/round": ("world",),
+    "radio/status": ("world",),  # never a valid one: it would ground a simulated swarm's hunters
     "alive/agent/**": ("world", "coordinator", "agents"),
     "alive/world/**": ("world", "coordinator", "agents"),
     "alive/coordinator/**": ("world", "coordinator", "agents"),
@@ -68,7 +69,7 @@ class Fuzzer:
             ("world/state", self._world_state), ("world/summary", self._summary), ("world/poses", self._poses),
             ("agent/*/setpoint", self._setpoint), ("agent/*/claim", self._claim_put), ("agent/*/status", self._status),
             ("agent/*/hello", self._hello), ("coordinator/turn/*", self._turn), ("coordinator/claim/*", self._claim_query),
-            ("coordinator/round", self._round), ("alive/agent/**", self._agent_token),
+            ("coordinator/round", self._round), ("radio/status", self._radio_status), ("alive/agent/**", self._agent_token),
             ("alive/world/**", self._world_token), ("alive/coordinator/**", self._coordinator_token),
         ]
 
@@ -224,6 +225,15 @@ class Fuzzer:
     def _coordinator_token(self):
         n = self._n()
         return self._token([f"coordinator/x{n}", f"coordinator/{n}/more", f"coordinator/{2**60 + n}"])
+
+    def _radio_status(self):
+        key = self.keys.radio_status
+        if self.rng.random() < 0.3:
+            return key, self._garbage(), "put"
+        drone = {"name": "cf1", "id": self._agent(), "state": "flying", "hunting": False}
+        bad = {"name": ["x" * 65, 3], "id": [-1, 1000, 1.5], "state": ["dancing", None], "hunting": [1, "yes"]}
+        name = self.rng.choice(sorted(bad))
+        return key, pack({"schema": "hunt.radio_status/1", "drones": [dict(drone, **{name: self.rng.choice(bad[name])})]}), "put"
 
     def _round(self):
         key = self.keys.coordinator_round

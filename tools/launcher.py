@@ -42,6 +42,8 @@ def hunt_command() -> list[str]:
 
 
 class Swarm:
+    piped = ("world",)  # the children whose output is read (the world's summary line)
+
     def __init__(self, args, scenario, params_argv: list[str]) -> None:
         self.args = args
         self.scenario = scenario
@@ -83,7 +85,7 @@ class Swarm:
         cmd = hunt_command() + [program] + extra + self.zenoh_flags()
         if self.args.verbose:
             cmd.append("--verbose")
-        out = subprocess.PIPE if role == "world" else subprocess.DEVNULL
+        out = subprocess.PIPE if role in self.piped else subprocess.DEVNULL
         self.children[role] = subprocess.Popen(cmd, stdout=out, stdin=subprocess.DEVNULL, text=True)
 
     def agent_flags(self, agent_id: int) -> list[str]:
@@ -109,26 +111,35 @@ class Swarm:
             time.sleep(0.05)
         raise NetError(f"the {role} did not start" + (f" (exit code {self.children[role].poll()})" if self.children[role].poll() else ""))
 
-    def start(self, stopper: Stopper) -> None:
+    def start_watchers(self, stopper: Stopper) -> None:
+        """The recorder (`--record`) and the live view (`--foxglove`), each subscribed before the swarm starts."""
         a = self.args
-        self.start_router()
-        self.scenario_file = os.path.join(self.tmp, "scenario.toml")
-        scenario_file.save(self.scenario, self.scenario_file)
         if a.record:
             self.start_recorder(stopper)
         if a.foxglove:
             self.spawn("viewer", ["--foxglove", a.foxglove])
             self.wait_token("viewer", Keys(a.prefix).alive_viewer, stopper)
             print(f"hunt sim: live in Foxglove: Open connection, ws://{a.foxglove}", file=sys.stderr, flush=True)
+
+    def start(self, stopper: Stopper) -> None:
+        a = self.args
+        self.start_router()
+        self.scenario_file = os.path.join(self.tmp, "scenario.toml")
+        scenario_file.save(self.scenario, self.scenario_file)
+        self.start_watchers(stopper)
         clock = ["--lockstep"] if a.lockstep else []
         self.spawn("coordinator", clock)
         for i in range(len(self.scenario.agents)):
             if i not in a.external_agent:
                 self.spawn(f"agent:{i}", self.agent_flags(i))
         self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
-                             "--start-timeout", "60" if a.external_agent else "30",
+                             "--start-timeout", repr(self.start_timeout()),
                              "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
-        keys = Keys(a.prefix)
+        self.follow_world()
+
+    def follow_world(self) -> None:
+        """The world's token and its states: the episode time of the world's own episode (the fault schedule)."""
+        keys = Keys(self.args.prefix)
         self._subs = [self.session.liveliness().declare_subscriber(keys.alive_worlds, self._on_world_token, history=True),
                       self.session.declare_subscriber(keys.world_state, self._on_world)]
 
@@ -136,6 +147,12 @@ class Swarm:
         t = Keys(self.args.prefix).token(str(sample.key_expr))
         if t is not None and t[0] == "world":
             (self.worlds.gone if str(sample.kind).endswith("DELETE") else self.worlds.appeared)("world", t[2])
+
+    def start_timeout(self) -> float:
+        """Seconds the world waits for the swarm: every agent warms up (about 1.5 s of CPU) before it announces
+        itself, and the agents share this machine's cores; an external agent gets a minute more."""
+        agents = len(self.scenario.agents)
+        return 30.0 + 3.0 * agents / (os.cpu_count() or 1) + (30.0 if self.args.external_agent else 0.0)
 
     def _on_world(self, sample) -> None:
         """Only the episode time is needed (for the fault schedule), of the world's own episode: no full
@@ -280,6 +297,13 @@ class StatusLine:
                     last = time.monotonic()
                     self.bar.set_description_str(status_text(agents))
 
+    @classmethod
+    def on_terminal(cls, session, args) -> "StatusLine | None":
+        """A status line if both outputs are a terminal and no `--json` was asked; else None."""
+        if args.json or not (sys.stdout.isatty() and sys.stderr.isatty()):
+            return None
+        return cls(session, Keys(args.prefix))
+
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
@@ -307,8 +331,7 @@ def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> 
     status = None
     try:
         swarm.start(stopper)
-        if not args.json and sys.stdout.isatty() and sys.stderr.isatty():
-            status = StatusLine(swarm.session, Keys(args.prefix))
+        status = StatusLine.on_terminal(swarm.session, args)
         fault_thread = threading.Thread(target=swarm.run_faults, args=(faults, stopper), daemon=True)
         fault_thread.start()
         limit = scenario.time_limit + args.hold

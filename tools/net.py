@@ -90,6 +90,8 @@ class Keys:
         self.alive_worlds = f"{p}/alive/world/**"
         self.alive_coordinators = f"{p}/alive/coordinator/**"
         self.alive_recorder = f"{p}/alive/recorder"
+        self.radio_status = f"{p}/radio/status"
+        self.radio_stop = f"{p}/radio/stop"
         self.alive_viewer = f"{p}/alive/viewer"
         self.everything = f"{p}/**"
 

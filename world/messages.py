@@ -202,38 +202,71 @@ POSES_SCHEMA = "hunt.poses/2"
 MAX_BODIES = 256
 POSE_POSITION = 1e3  # m, |x|, |y|, |z|
 POSE_LOW = np.array([-POSE_POSITION] * 3 + [-1.0] * 4)  # x, y, z, then a quaternion's components
+MOTION_HIGH = np.array([10.0, 10.0, 50.0, 50.0])  # m/s, m/s^2: |vx|, |vy|, |ax|, |ay| of a body's motion estimate
+
+
+def _pose(p, name: str) -> tuple:
+    a = floats(p, (7,), POSE_LOW, -POSE_LOW, name)
+    if not 0.9 <= float(np.linalg.norm(a[3:])) <= 1.1:
+        raise MessageError(f"{name}: not a unit quaternion")
+    return tuple(a.tolist())
+
+
+def _motion(m, name: str) -> tuple:
+    return tuple(floats(m, (4,), -MOTION_HIGH, MOTION_HIGH, f"{name} motion").tolist())
 
 
 @dataclass(frozen=True)
 class Poses:
-    """Every tracked rigid body's pose, for the radio's extpos: name -> (x, y, z, qx, qy, qz, qw), m and a unit
-    quaternion (mocap source only)."""
+    """The tracked rigid bodies of one motion-capture frame, for the radio's extpos: name -> (x, y, z, qx, qy,
+    qz, qw), m and a unit quaternion, and name -> the world's estimate of its motion (vx, vy, ax, ay), m/s and
+    m/s^2, with which the radio starts a hold (mocap source only; sent at the capture rate)."""
 
     tick: int
     bodies: dict
     episode: int = 0
+    motion: dict = field(default_factory=dict)
+
+    @staticmethod
+    def of(tick: int, frame: dict, episode: int) -> "Poses":
+        """From a source's frame {name: (pose, motion)}: a body whose pose is out of bounds is left out (and a
+        motion that is, alone), so one glitching body never costs the others their extpos."""
+        bodies, motion = {}, {}
+        for name, (p, m) in frame.items():
+            try:
+                bodies[name] = _pose(p, name)
+            except MessageError:
+                continue
+            try:
+                motion[name] = _motion(m, name)
+            except MessageError:
+                pass
+        return Poses(tick, bodies, episode, motion)
 
     def pack(self) -> bytes:
         return pack({"schema": POSES_SCHEMA, "episode": int(self.episode), "tick": int(self.tick),
-                     "bodies": {name: [float(x) for x in p] for name, p in self.bodies.items()}})
+                     "bodies": {name: [float(x) for x in p] for name, p in self.bodies.items()},
+                     "motion": {name: [float(x) for x in m] for name, m in self.motion.items()}})
 
     @staticmethod
     def json_schema() -> dict:
         return obj({"schema": {"const": POSES_SCHEMA}, "episode": int_in(ID_RANGE), "tick": int_in(TICKS),
-                    "bodies": {"type": "object", "maxProperties": MAX_BODIES, "additionalProperties": array(NUM, 7)}},
-                   "Rigid-body poses: x, y, z (m), qx, qy, qz, qw", POSES_SCHEMA)
+                    "bodies": {"type": "object", "maxProperties": MAX_BODIES, "additionalProperties": array(NUM, 7)},
+                    "motion": {"type": "object", "maxProperties": MAX_BODIES, "additionalProperties": array(NUM, 4)}},
+                   "Rigid-body poses: x, y, z (m), qx, qy, qz, qw; motion: vx, vy (m/s), ax, ay (m/s^2)", POSES_SCHEMA)
 
     @staticmethod
     def _read(d: dict) -> "Poses":
-        bodies = {}
+        bodies, motion = {}, {}
         for name, p in items(d, "bodies", MAX_BODIES, dict).items():
             if not isinstance(name, str) or not 0 < len(name) <= 64:
                 raise MessageError("a body name that is not a short string")
-            a = floats(p, (7,), POSE_LOW, -POSE_LOW, name)
-            if not 0.9 <= float(np.linalg.norm(a[3:])) <= 1.1:
-                raise MessageError(f"{name}: not a unit quaternion")
-            bodies[name] = tuple(a.tolist())
-        return Poses(integer(d, "tick", TICKS), bodies, integer(d, "episode", ID_RANGE))
+            bodies[name] = _pose(p, name)
+        for name, m in items(d, "motion", MAX_BODIES, dict).items():
+            if name not in bodies:
+                raise MessageError("a motion for a body without a pose")
+            motion[name] = _motion(m, name)
+        return Poses(integer(d, "tick", TICKS), bodies, integer(d, "episode", ID_RANGE), motion)
 
     @staticmethod
     def unpack(data: bytes) -> "Poses":

@@ -13,7 +13,9 @@ and the agent's last one is held, for at most `hold_silent` s, after which its d
 Membership: an agent whose liveliness token goes stops hunting (its drone hovers, is an obstacle to the others
 and lands after a while); when it comes back it hunts again; an unknown agent id that appears gets a drone at
 `spawn_point`. A second incarnation of an id, and a member whose fingerprint (version, parameters) is not the
-swarm's, never hunt; the summary's `refused` says who and why.
+swarm's, never hunt; the summary's `refused` says who and why. With radio bridges (`<prefix>/radio/status`), a
+robot hunts only while its drone flies. Motion capture: every new frame's poses go out on `<prefix>/world/poses`
+as they come (the radio's extpos), with the episode.
 
 The source is any `world.source.WorldSource`: the simulator or motion capture.
 """
@@ -31,6 +33,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from agent.dynamics import bounce, step
 from agent.messages import Hello, Roster, Setpoint, Status
 from coordinator.messages import RoundRecord
 from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
@@ -39,7 +42,7 @@ from world.referee import Referee
 from world.scenario import Scenario
 from world.sim import Simulator, spawn_point
 from world.source import WorldSource
-from world.wire import WAIT, Waiting
+from world.wire import WAIT, MessageError, Waiting
 
 log = logging.getLogger("hunt")
 GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
@@ -95,6 +98,8 @@ class WorldProcess(Shell):
             liveliness.declare_subscriber(keys.alive_worlds, self._on_alive, history=True),
             liveliness.declare_token(keys.alive_world(self.episode)),
         ]
+        self._airborne: dict[int, bool] = {}  # the radio bridges' latest word, applied at the next tick
+        self._entities.append(session.declare_subscriber(keys.radio_status, self._on_radio))
         try:
             others = [t[2] for t in self._tokens(keys.alive_worlds) if t[2] != self.episode]
             if others:
@@ -219,6 +224,24 @@ class WorldProcess(Shell):
         if rec is not None:
             self._offer(("round record", str(sample.key_expr), rec))
 
+    def _on_radio(self, sample) -> None:
+        from tools.radio import RadioStatus  # (tools.radio imports this module)
+
+        try:
+            status = RadioStatus.unpack(sample.payload.to_bytes())
+        except MessageError as exc:
+            self.drops.drop(str(sample.key_expr), str(exc))
+            return
+        with self._lock:
+            self._airborne.update({agent: hunting for _, agent, _, hunting in status.drones})
+
+    def _forward_poses(self, done: threading.Event) -> None:
+        """Every new motion-capture frame's poses to the radio bridges, at the capture rate."""
+        while not done.is_set():
+            poses = self.source.poses(timeout=0.1)
+            if poses and not done.is_set():
+                self.session.put(self.keys.world_poses, Poses.of(self._tick, poses, self.episode).pack())
+
     def wait_for_agents(self, ids, stopper: Stopper, timeout: float, extra_tokens=()) -> bool:
         """Until every agent in `ids` has a token (refused or not: it is there) and each of `extra_tokens`."""
         deadline = time.monotonic() + timeout
@@ -233,7 +256,21 @@ class WorldProcess(Shell):
                                        timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
 
     def _membership(self, world_time: float) -> bool:
-        """Apply the liveliness changes that came; True if the set of drones or hunters changed."""
+        """Apply the liveliness and radio changes that came; True if the set of drones or hunters changed."""
+        return self._liveliness(world_time) | self._radio(world_time)
+
+    def _radio(self, world_time: float) -> bool:
+        with self._lock:
+            airborne, self._airborne = self._airborne, {}
+        changed = False
+        for agent, up in sorted(airborne.items()):
+            if self.source.set_airborne(agent, up):
+                self.membership.append({"time": round(world_time, 3), "agent": agent, "event": "airborne" if up else "down"})
+                log.info("agent %d's drone %s", agent, "flies: it hunts" if up else "does not fly: it is an obstacle")
+                changed = True
+        return changed
+
+    def _liveliness(self, world_time: float) -> bool:
         src = self.source
         changed = False
         with self._lock:
@@ -271,9 +308,6 @@ class WorldProcess(Shell):
             self._tick, self._answers = world.tick, {}
             self._published_at = time.monotonic()
         self._pub.put(world.pack())
-        poses = self.source.poses()
-        if poses is not None:
-            self.session.put(self.keys.world_poses, Poses(world.tick, poses, self.episode).pack())
 
     def _wait_answers(self, world, hunting: set, stopper: Stopper) -> tuple[bool, dict]:
         """Lockstep: every live hunter's setpoint for this tick; the state is published again every
@@ -292,6 +326,19 @@ class WorldProcess(Shell):
             self._pub.put(packed)
 
     def run(self, stopper: Stopper) -> dict:
+        src = self.source
+        poses_done = threading.Event()
+        forward = threading.Thread(target=self._forward_poses, args=(poses_done,), daemon=True)
+        if src.poses() is not None:
+            forward.start()
+        try:
+            return self._run(stopper)
+        finally:
+            poses_done.set()
+            if forward.is_alive():
+                forward.join()
+
+    def _run(self, stopper: Stopper) -> dict:
         src = self.source
         with self._lock:
             absent = [int(a) for a in src.state().agent_ids if int(a) not in self.alive]
@@ -363,7 +410,7 @@ def make_source(args, scenario: Scenario | None) -> tuple[WorldSource, list[int]
         ids = range(len(scenario.agents)) if args.wait_agents is None else range(args.wait_agents)
         return Simulator(scenario, dt=args.dt, alpha=args.alpha), list(ids)
     from world import robots
-    from world.mocap import MocapReader, MocapSource, mock_bodies
+    from world.mocap import MocapReader, MocapSource, RehearsalReader, mock_bodies
 
     config = robots.load(args.robots)
     options = dict(args.mocap_option)
@@ -371,7 +418,11 @@ def make_source(args, scenario: Scenario | None) -> tuple[WorldSource, list[int]
         options.setdefault("hostname", args.mocap_host)
     if args.mocap_type == "mock":
         options.setdefault("rigid_bodies", mock_bodies(config))
-    source = MocapSource(config, MocapReader(args.mocap_type, options, connect_timeout=args.mocap_timeout), dt=args.dt)
+    if args.mocap_type == "rehearsal":
+        reader = RehearsalReader(args.mocap_host or "", connect_timeout=args.mocap_timeout)
+    else:
+        reader = MocapReader(args.mocap_type, options, connect_timeout=args.mocap_timeout)
+    source = MocapSource(config, reader, dt=args.dt)
     ids = [r.agent_id for r in config.robots] if args.wait_agents is None else list(range(args.wait_agents))
     return source, ids
 
@@ -382,8 +433,11 @@ def check(source) -> int:
     seen = source.reader.snapshot()
     cfg = source.config
     names = [r.body for r in cfg.robots] + [cfg.target.body] + [o.body for o in cfg.obstacles]
+    from world.mocap import heading
+
     for n in names:
-        print(f"{n}: " + (f"at ({seen[n][0][0]:.3f}, {seen[n][0][1]:.3f}, {seen[n][0][2]:.3f})" if n in seen else "MISSING"))
+        print(f"{n}: " + (f"at ({seen[n][0][0]:.3f}, {seen[n][0][1]:.3f}, {seen[n][0][2]:.3f}), heading {heading(seen[n][3]):.1f} deg"
+                          if n in seen else "MISSING"))
     return 0 if all(n in seen for n in names) else 1
 
 
@@ -398,6 +452,9 @@ def run(args, scenario: Scenario | None) -> int:
     with contextlib.closing(source):
         if getattr(args, "check", False):
             return check(source)
+        if args.source == "sim":  # the compiled drone model and obstacle motion, loaded before the world announces itself
+            step(np.zeros((2, 6)), np.zeros((2, 2)), args.dt, args.alpha)
+            bounce(np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), (10.0, 10.0), args.dt)
         time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
         try:
             with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit) as proc:

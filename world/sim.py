@@ -2,9 +2,12 @@
 obstacles, and publishes the world state. A `world.source.WorldSource`, as the motion-capture source is.
 
 Agents are integrated with the same drone model the agents use (agent.dynamics: the physics, shared so there
-is one copy of it), driven through the same setpoint conversion the radio would send. An agent that sent no
-setpoint for a tick holds its last one (at the start: level attitude). What a drone cannot do is clamped
-(attitude beyond +-MAX_TILT_DEG; any yaw rate: the model holds yaw) and counted in `clamped`.
+is one copy of it), driven through the same setpoint conversion the radio would send. A silent drone does what
+the firmware does with the last command it got: it holds it, levels after `WATCHDOG_LEVEL_S` and stops its
+motors after `WATCHDOG_STOP_S` (it falls and is gone), unless it is told to hover: then it is held as the radio
+bridge holds a drone of a silent or dead agent, the firmware's hover (`agent.dynamics.hover_input`) with its
+velocity ramped down from where the hold began (`hold_velocity`). What a drone cannot do is clamped (attitude
+beyond +-MAX_TILT_DEG; any yaw rate: the model holds yaw) and counted in `clamped`.
 """
 
 from __future__ import annotations
@@ -13,15 +16,15 @@ import math
 
 import numpy as np
 
-from agent.dynamics import ALPHA, DT, MAX_TILT_DEG, bounce, setpoint_to_acceleration, step
+from agent.dynamics import (ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, bounce, hold_velocity, hover_input,
+                            setpoint_to_acceleration, step)
 from agent.messages import Setpoint
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
 
 TARGET_KEEP_OUT_MARGIN = 0.3  # m beyond the ring + agent radius that a constant-velocity target keeps from the walls
-HOVER_GAIN = 2.0  # 1/s: a drone without a hunting agent brakes to a stop (the firmware's hover), acceleration = -k v
-HOVER_MAX_ACCELERATION = 2.6  # m/s^2, about g tan(15 deg)
 LAND_AFTER = 3.0  # s a drone hovers without its agent before it lands and leaves the arena
+HOLD_STEP = 0.01  # s: the rate a held drone's hover loop is integrated at (the firmware's runs at 100 Hz and more)
 
 
 class Simulator:
@@ -43,8 +46,11 @@ class Simulator:
         self.obstacle_positions = np.array([o.position for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
-        ring = scenario.ring
-        self.target_keep_out = ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
+        self.silent = np.zeros(n)  # s since each drone's last command (the firmware's setpoint age)
+        self.hold_since = np.full(n, np.nan)  # when each held drone's hold began (nan: not held)
+        self.hold_start = np.zeros((n, 2))  # and its velocity then
+        self.falls: list[tuple[float, int]] = []  # (time, agent id): motors stopped by the firmware's watchdog
+        self.target_keep_out = target_keep_out(scenario)
         self.tick = 0
         self.clamped = 0  # setpoints with an attitude or yaw rate the drone cannot fly
         self._basis: tuple | None = None  # (members, tick, agent positions, target position)
@@ -79,8 +85,9 @@ class Simulator:
             basis_target_position=self._basis[3],
         )
 
-    def apply(self, setpoints: dict[int, Setpoint]) -> None:
-        """Take the setpoints for this tick; hunting agents without one keep their last input."""
+    def apply(self, setpoints: dict[int, Setpoint]) -> np.ndarray:
+        """Take the setpoints for this tick; hunting agents without one keep their last input. Which got one."""
+        got = np.zeros(len(self.agent_ids), dtype=bool)
         for i, agent_id in enumerate(self.agent_ids):
             sp = setpoints.get(int(agent_id))
             if sp is not None and self.hunting[i]:
@@ -88,17 +95,30 @@ class Simulator:
                 if (roll, pitch, sp.yaw_rate) != (sp.roll, sp.pitch, 0.0):
                     self.clamped += 1
                 self.inputs[i] = setpoint_to_acceleration(roll, pitch)
+                got[i] = True
+        return got
 
     def step(self, setpoints: dict[int, Setpoint], hover: frozenset = frozenset()) -> WorldState:
         """Integrate one tick; agents in `hover` (their setpoints stopped) brake like agentless drones."""
-        self.apply(setpoints)
+        got = self.apply(setpoints)
         idle = ~self.hunting | np.isin(self.agent_ids, list(hover))
-        if idle.any():
-            self.inputs[idle] = _hover_input(self.agents[idle, 2:4])
+        fresh = idle & np.isnan(self.hold_since)
+        self.hold_since[fresh], self.hold_start[fresh] = self.time, self.agents[fresh, 2:4]
+        self.hold_since[~idle] = np.nan
+        commanded = got | idle
+        self.silent = np.where(commanded, 0.0, self.silent)
+        level = self.silent > WATCHDOG_LEVEL_S - 1e-9
+        if level.any():
+            self.inputs[level] = 0.0
+        held = self.agents[idle]
         self.agents = step(self.agents, self.inputs, self.dt, self.alpha)
+        if idle.any():
+            self.agents[idle] = self._hold(held, self.hold_start[idle], self.time - self.hold_since[idle])
+        self.silent = np.where(commanded, 0.0, self.silent + self.dt)
         self._move_obstacles()
         self.tick += 1
         self._land()
+        self._fall()
         return self.state()
 
     def has_agent(self, agent_id: int) -> bool:
@@ -130,10 +150,26 @@ class Simulator:
         self.inputs = np.insert(self.inputs, order, np.zeros(2), axis=0)
         self.hunting = np.insert(self.hunting, order, True)
         self.hover_since = np.insert(self.hover_since, order, 0.0)
+        self.silent = np.insert(self.silent, order, 0.0)
+        self.hold_since = np.insert(self.hold_since, order, np.nan)
+        self.hold_start = np.insert(self.hold_start, order, np.zeros(2), axis=0)
 
     def _land(self) -> None:
         gone = ~self.hunting & (self.time - self.hover_since >= LAND_AFTER - 1e-9)
         for agent_id in self.agent_ids[gone]:
+            self.remove_agent(int(agent_id))
+
+    def _hold(self, states: np.ndarray, start: np.ndarray, since: np.ndarray) -> np.ndarray:
+        """Held drones over one tick: the firmware's hover loop runs fast (every HOLD_STEP s), not at the tick."""
+        n = max(1, round(self.dt / HOLD_STEP))
+        for k in range(n):
+            u = hover_input(states[:, 2:4], hold_velocity(start, since + k * self.dt / n), MAX_TILT_DEG)  # the bridge's cap
+            states = step(states, u, self.dt / n, self.alpha)
+        return states
+
+    def _fall(self) -> None:
+        for agent_id in self.agent_ids[self.silent > WATCHDOG_STOP_S - 1e-9]:
+            self.falls.append((round(self.time, 6), int(agent_id)))
             self.remove_agent(int(agent_id))
 
     def _move_obstacles(self) -> None:
@@ -141,7 +177,10 @@ class Simulator:
             self.obstacle_positions, self.obstacle_velocities = bounce(
                 self.obstacle_positions, self.obstacle_velocities, self.obstacle_radii, self.scenario.arena, self.dt)
 
-    def poses(self) -> None:
+    def set_airborne(self, agent_id: int, airborne: bool) -> bool:
+        return False  # no radio: every drone flies
+
+    def poses(self, timeout: float = 0.0) -> None:
         return None  # simulated drones need no extpos
 
     def close(self) -> None:
@@ -152,6 +191,7 @@ class Simulator:
         self.agent_ids, self.agents = self.agent_ids[keep], self.agents[keep]
         self.agent_radii, self.inputs = self.agent_radii[keep], self.inputs[keep]
         self.hunting, self.hover_since = self.hunting[keep], self.hover_since[keep]
+        self.silent, self.hold_since, self.hold_start = self.silent[keep], self.hold_since[keep], self.hold_start[keep]
 
 
 def _tilt(deg: float) -> float:
@@ -159,10 +199,10 @@ def _tilt(deg: float) -> float:
     return min(max(deg, -MAX_TILT_DEG), MAX_TILT_DEG) if math.isfinite(deg) else 0.0
 
 
-def _hover_input(velocities: np.ndarray) -> np.ndarray:
-    u = -HOVER_GAIN * velocities
-    norm = np.linalg.norm(u, axis=1, keepdims=True)
-    return u * np.minimum(1.0, HOVER_MAX_ACCELERATION / np.maximum(norm, 1e-12))
+def target_keep_out(scenario: Scenario) -> float:
+    """How far a constant-velocity target keeps from the walls: the ring, an agent and a margin."""
+    ring = scenario.ring
+    return ring.radius + ring.eps_r + scenario.agent_radius + TARGET_KEEP_OUT_MARGIN
 
 
 def spawn_point(scenario: Scenario, world: WorldState, clearance: float = 0.6, step_m: float = 0.5) -> np.ndarray:
