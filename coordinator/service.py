@@ -50,6 +50,7 @@ class Coordinator(Shell):
         self.round_started = self.last_op = self.holder_since = time.monotonic()
         self._seen_holder: int | None = None  # the turn holder at the last check, and since when it holds it
         self._refused_logged: set = set()
+        self._agents_seen: set[int] = set()  # every agent whose token ever came: one listed but unseen is on its way
         put = lambda kind: lambda item: self.events.put((kind, item))
         liveliness = session.liveliness()
         # listening before the token appears (the agents say their hellos when they see it); answering only
@@ -178,6 +179,8 @@ class Coordinator(Shell):
     def _alive(self, role: str, name, inc: int, fp: str, gone: bool, now: float) -> list:
         roster = {"agent": self.agents, "world": self.worlds, "coordinator": self.coordinators}[role]
         before = roster.accepted_names() if role == "agent" else roster.bound(name)
+        if role == "agent" and not gone:
+            self._agents_seen.add(name)
         if gone:
             roster.gone(name, inc)
         elif roster.appeared(name, inc, fp) and role == "agent":
@@ -221,6 +224,10 @@ class Coordinator(Shell):
             if w.episode in self.worlds.incarnations("world"):
                 self.drops.drop(key, f"a world state of episode {w.episode}, not {episode}")
                 return None
+            return WAIT
+        if any(a not in self._agents_seen for a in w.agent_ids.tolist()):
+            # the world saw an agent's token that has not reached us yet (tokens to two subscribers are not
+            # ordered): taken without it, the round would refuse that agent's turn and it would not plan
             return WAIT
         accepted = self.agents.accepted_names()
         self.rounds.world(w.tick, [a for a in w.agent_ids.tolist() if a in accepted], w.arena)

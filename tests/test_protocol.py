@@ -191,6 +191,30 @@ def test_ops_that_overtake_an_episodes_first_state_or_its_world_token_wait_for_t
         rig.close()
 
 
+def test_a_world_state_that_lists_an_agent_whose_token_has_not_come_yet_waits_for_it(net):
+    """CI: lockstep diverged from in-process (capture 8.8 s, not 8.7): the world saw agent 2's token before the
+    coordinator did, the coordinator took tick 0 without agent 2, refused its turn as "not a member" and agent 2
+    did not plan that tick."""
+    rig = CoordinatorRig(net)
+    try:
+        rig.new_world(1)
+        w, = states(4, 1, [0])  # agents 0..3; agent 3's token is not declared yet
+        rig.s.put(rig.keys.world_state, w.pack())
+        assert wait_until(lambda: len(rig.coord.waiting) == 1) and 0 not in rig.coord.rounds.worlds
+        rig.tokens[3] = rig.s.liveliness().declare_token(rig.keys.alive_agent(3, 103, FP))
+        assert wait_until(lambda: 0 in rig.coord.rounds.worlds)
+        assert rig.coord.rounds.worlds[0][0] == {0, 1, 2, 3}
+        for a in range(3):
+            rig.op("done", a, 0, 1)
+        g = rig.op("turn", 3, 0, 1, cls=1)
+        assert g is not None and g.ok and g.priorities == ((0, 0), (0, 1), (0, 2), (1, 3)), g
+        rig.op("done", 3, 0, 1, cls=1)
+        assert wait_until(lambda: any(r.episode == 1 and r.complete for r in rig.records))
+        assert rig.coord.drops.by_key == {}
+    finally:
+        rig.close()
+
+
 def test_an_op_speaks_only_for_its_own_key_and_incarnation(net):
     """Probe 2: from its own key agent 0 could mark agent 3 done, give it a priority, or book cells as agent 5."""
     rig = CoordinatorRig(net)
