@@ -11,7 +11,7 @@ import pytest
 
 from tests.test_distributed import client, start_swarm
 from tests.test_protocol import finish, wait_until
-from tools.fuzz import RECEIVERS, Fuzzer, loopback_only
+from tools.fuzz import RECEIVERS, TOKEN_SHARE, Fuzzer, loopback_only
 from tools.net import Keys
 from world import scenario_file
 from world.generator import generate
@@ -29,7 +29,7 @@ def expected_drops(sent: dict, agents: int) -> dict:
     return out
 
 
-def fuzzed_hunt(tmp_path, seconds: float, rate: float, seed: int = 13) -> tuple[dict, dict, float, str]:
+def fuzzed_hunt(tmp_path, seconds: float, rate: float, seed: int = 13, token_share: float = TOKEN_SHARE) -> tuple[dict, dict, float, str]:
     """A realtime hunt (static, 10 obstacles, seed 0) that outlasts `seconds` of fuzzing at `rate` Hz, the ring
     held after the capture: (summary, messages sent by key, how long the sending took, the swarm's stderr)."""
     scenario = tmp_path / "long.toml"
@@ -37,7 +37,7 @@ def fuzzed_hunt(tmp_path, seconds: float, rate: float, seed: int = 13) -> tuple[
     tag, endpoint, proc, listener = start_swarm(tmp_path, "--scenario-file", str(scenario), "--hold", "1000")
     loopback_only(endpoint)
     s = client(endpoint)
-    fuzzer = Fuzzer(s, Keys(tag), seed=seed)
+    fuzzer = Fuzzer(s, Keys(tag), seed=seed, token_share=token_share)
     try:
         assert wait_until(lambda: listener.time > 0.5 and fuzzer.episode, 60)
         started = time.monotonic()
@@ -61,9 +61,5 @@ def test_sixty_seconds_of_hostile_traffic_on_every_key(tmp_path):
     assert summary["held_in_ring"] > 0.95, seen
     assert summary["refused"] == [] and summary["membership"] == [], seen  # no one was taken for another
     assert summary["deadline_misses"] <= 0.05 * summary["latency_ms"]["n"], seen  # no stall
-    # Known short of issue 13's goal (open): on 2 cores the fuzzer sends ~800 of its 1000 a second, and ~1 % of
-    # its puts never reach the receivers (Zenoh drops on congestion), so the exact counts cannot add up.
-    if sum(sent.values()) < 0.9 * SECONDS * RATE:
-        pytest.xfail(f"the fuzzer sent {sum(sent.values())} in {SECONDS:.0f} s, short of {RATE:.0f}/s")
-    if summary["drops"] != expected_drops(sent, 5):  # every message dropped by every receiver, once
-        pytest.xfail("drop counts short of what was sent: messages lost before the receivers")
+    assert sum(sent.values()) >= 0.9 * SECONDS * RATE, sum(sent.values())
+    assert summary["drops"] == expected_drops(sent, 5)  # every message dropped by every receiver, once

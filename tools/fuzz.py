@@ -4,7 +4,8 @@
 `Fuzzer.run(seconds, rate)` sends, from a seeded generator, at `rate` messages a second spread over every key
 of docs/protocol.md: garbage, maps of the right schema with random fields, real-looking messages with one field
 out of its bounds, of another episode, from an incarnation that is not the live one, on another agent's key,
-for a far-future round; and liveliness tokens whose keys are not of the protocol's shape (a few alive at a time).
+for a far-future round; and liveliness tokens whose keys are not of the protocol's shape (a few alive at a time,
+`TOKEN_SHARE` of what is sent).
 It never forges a live process's incarnation: a message with all of that right is the
 real sender's to make, and access control (`hunt acl`) is what stops a stranger from making it. Every message is
 one that every receiver must drop; `sent` counts them by key expression, `RECEIVERS` says who receives each
@@ -19,6 +20,7 @@ import time
 from dataclasses import replace
 
 import msgpack
+import zenoh
 
 from agent.messages import ClaimOp, Hello, Setpoint, Status
 from coordinator.messages import RoundRecord
@@ -46,6 +48,12 @@ RECEIVERS = {
     "alive/coordinator/**": ("world", "coordinator", "agents"),
 }
 TOKENS_ALIVE = 32  # malformed tokens held at a time: a new one undeclares the oldest
+# A token is a declaration: every session's routing tables take it and its undeclaration. At an even share
+# (3 of 14 kinds: ~210 declared and ~210 undeclared a second) 2 cores saturate (the router alone 41 % CPU)
+# and the sender falls to ~86 % of 1 kHz; messages are what the rate is about.
+TOKEN_SHARE = 0.02
+BURST_S = 0.005  # s between the sender's wake-ups
+DRAIN_S = 2.0  # s left for the queues to empty before the tokens and the session go
 
 
 def loopback_only(endpoint: str) -> None:
@@ -54,7 +62,7 @@ def loopback_only(endpoint: str) -> None:
 
 
 class Fuzzer:
-    def __init__(self, session, keys: Keys, seed: int = 0, agents: int = 5) -> None:
+    def __init__(self, session, keys: Keys, seed: int = 0, agents: int = 5, token_share: float = TOKEN_SHARE) -> None:
         self.session, self.keys, self.agents = session, keys, agents
         self.rng = random.Random(seed)
         self.sent = {pattern: 0 for pattern in RECEIVERS}
@@ -72,37 +80,52 @@ class Fuzzer:
             ("coordinator/round", self._round), ("radio/status", self._radio_status), ("alive/agent/**", self._agent_token),
             ("alive/world/**", self._world_token), ("alive/coordinator/**", self._coordinator_token),
         ]
+        tokens = sum(p.startswith("alive/") for p, _ in self.kinds)
+        token_weight = token_share * (len(self.kinds) - tokens) / ((1 - token_share) * tokens)
+        self.weights = [token_weight if p.startswith("alive/") else 1.0 for p, _ in self.kinds]
 
     def _on_world(self, sample) -> None:
         t = self.keys.token(str(sample.key_expr))
         if t is not None and not str(sample.kind).endswith("DELETE"):
             self.episode = t[2]
 
-    def close(self) -> None:
+    def close(self, drain: float = DRAIN_S) -> None:
+        """Undeclare the tokens, after `drain` s in which what is still queued reaches the receivers (closing
+        the session at once would lose the last fraction of a second sent, and the counts would not add up)."""
+        time.sleep(drain)
         for t in self._tokens:
             t.undeclare()
         self._tokens.clear()
         self._sub.undeclare()
 
     def run(self, seconds: float, rate: float, stop: threading.Event | None = None) -> dict[str, int]:
-        period = 1.0 / rate
+        """Send `seconds * rate` messages in about `seconds`: those due every `BURST_S` go out together (one
+        wake-up per burst, not per message: on a busy machine each wake-up waits for a core)."""
         start = time.monotonic()
+        total = round(seconds * rate)
         n = 0
-        while time.monotonic() - start < seconds and not (stop and stop.is_set()):
-            pattern, make = self.kinds[self.rng.randrange(len(self.kinds))]
-            key, payload, how = make()
-            if how == "get":
-                self.session.get(key, lambda reply: None, payload=payload, timeout=0.5)
-            elif how == "token":
-                self._tokens.append(self.session.liveliness().declare_token(key))
-                if len(self._tokens) > TOKENS_ALIVE:
-                    self._tokens.pop(0).undeclare()
-            else:
-                self.session.put(key, payload)
-            self.sent[pattern] += 1
-            n += 1
-            time.sleep(max(0.0, start + n * period - time.monotonic()))
+        while n < total and time.monotonic() - start < seconds and not (stop and stop.is_set()):
+            due = min(total, int((time.monotonic() - start) * rate) + 1)
+            while n < due and time.monotonic() - start < seconds:
+                self._send_one()
+                n += 1
+            time.sleep(max(BURST_S, start + n / rate - time.monotonic()))
         return dict(self.sent)
+
+    def _send_one(self) -> None:
+        pattern, make = self.rng.choices(self.kinds, self.weights)[0]
+        key, payload, how = make()
+        if how == "get":
+            # the replies (refusals) are not read; a callback here costs the sender ~0.3-2 ms per query
+            self.session.get(key, payload=payload, timeout=0.5)
+        elif how == "token":
+            self._tokens.append(self.session.liveliness().declare_token(key))
+            if len(self._tokens) > TOKENS_ALIVE:
+                self._tokens.pop(0).undeclare()
+        else:
+            # blocking, not dropping, on a full queue: what is counted as sent is what was sent
+            self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.sent[pattern] += 1
 
     # --- what is sent ------------------------------------------------------------------------------------
 
