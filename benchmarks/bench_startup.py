@@ -21,6 +21,7 @@ import numpy as np
 import zenoh
 
 from tools.launcher import hunt_command
+from tools.net import Keys
 
 
 def cpu_seconds(pid: int) -> float:
@@ -30,7 +31,7 @@ def cpu_seconds(pid: int) -> float:
 
 def start_to_ready(sock: str, session, env: dict) -> tuple[float, float]:
     seen = threading.Event()
-    sub = session.liveliness().declare_subscriber("hunt/alive/agent/0", lambda s: seen.set())
+    sub = session.liveliness().declare_subscriber(Keys("hunt").alive_agent_any(0), lambda s: seen.set())
     started = time.perf_counter()
     proc = subprocess.Popen(hunt_command() + ["agent", "--id", "0", "--mode", "client", "--connect", sock,
                                               "--no-multicast-scouting"], env=env, stdin=subprocess.DEVNULL)
