@@ -36,6 +36,7 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
     port = free_port()
     files = generate(str(tmp_path), 2, prefix="hunt", host="127.0.0.1", port=port, tls=tls)
     router = open_cfg(files[0])
+    sessions = []  # closed whatever happens: a session left open hangs the test run at exit
     try:
         world = open_cfg(str(tmp_path / "world.json5"))
         heard = []
@@ -44,6 +45,7 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
         agent1 = open_cfg(str(tmp_path / "agent-1.json5"))
         radio = open_cfg(str(tmp_path / "radio.json5"))
         coord = open_cfg(str(tmp_path / "coordinator.json5"))
+        sessions = [radio, coord, agent1, agent0, world]
         q = coord.declare_queryable("hunt/coordinator/turn/*", lambda query: query.reply(query.key_expr, b"granted"))
         fake_coord = agent0.declare_queryable("hunt/coordinator/claim/*", lambda query: query.reply(query.key_expr, b"forged"))
         time.sleep(0.5)
@@ -52,6 +54,13 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
         radio.put("hunt/agent/0/setpoint", Setpoint(0, 1, 15.0, 15.0, 0.0, 1.0).pack())  # listens only
         time.sleep(0.5)
         assert [(s.agent_id, s.roll) for s in heard] == [(0, 2.0)]
+        bridges = []  # only the radio holds a drone (one bridge per drone); an agent cannot keep the bridge off it
+        watch = world.liveliness().declare_subscriber("hunt/alive/radio/**", lambda s: bridges.append(str(s.key_expr)), history=True)
+        held = [radio.liveliness().declare_token("hunt/alive/radio/0/1"), agent0.liveliness().declare_token("hunt/alive/radio/1/2")]
+        time.sleep(0.5)
+        assert bridges == ["hunt/alive/radio/0/1"]
+        for t in held + [watch]:
+            t.undeclare()
         answers = [r.ok.payload.to_bytes() for r in agent0.get("hunt/coordinator/turn/0", timeout=2.0) if r.ok]
         assert answers == [b"granted"]
         forged = [r for r in agent1.get("hunt/coordinator/claim/1", timeout=1.0) if r.ok]
@@ -63,9 +72,9 @@ def test_only_the_swarms_agents_publish_setpoints_and_only_the_coordinator_answe
             open_cfg(str(tmp_path / "bad.json5"))
         for s in (sub, q, fake_coord):
             s.undeclare()
-        for s in (radio, coord, agent1, agent0, world):
-            s.close()
     finally:
+        for s in sessions:
+            s.close()
         router.close()
 
 

@@ -493,3 +493,66 @@ def test_radio_without_a_dongle_or_with_an_unknown_robot_is_one_clear_line():
     if p.returncode == 0:
         pytest.skip("a Crazyflie answered: this machine has a radio")
     assert p.returncode == 1 and "no robot could be reached" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_second_bridge_for_a_drone_another_bridge_flies_leaves_it_alone_before_opening_a_link(tmp_path):
+    """Two `hunt radio` for one drone (two companion computers given the same robots file) sent it two command
+    streams, and one's failsafe landing fought the other's setpoints."""
+    import subprocess
+
+    from tests.test_distributed import HUNT, ROOT, prefix, router
+    from tools.net import Keys
+
+    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    tag = prefix()
+    r = router(endpoint)
+    try:
+        first = r.liveliness().declare_token(Keys(tag).alive_radio(0, 5))  # a bridge flies agent 0's drone (cf1)
+        p = subprocess.run(HUNT + ["radio", "--robots", str(ROOT / "examples" / "robots.toml"), "--robot", "cf1", "--prefix", tag,
+                                   "--mode", "client", "--connect", endpoint, "--no-multicast-scouting"],
+                           capture_output=True, text=True, timeout=60, cwd=ROOT)
+        first.undeclare()
+    finally:
+        r.close()
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "cf1 (agent 0) is flown by another bridge (incarnation 5); this one leaves it alone" in p.stderr
+    assert "connects none" in p.stderr and "radio://" not in p.stderr  # no link was opened to it
+
+
+class _Token:
+    def __init__(self, key, live):
+        self.key, self.live = key, live
+        live.add(key)
+
+    def undeclare(self):
+        self.live.discard(self.key)
+
+
+def test_two_bridges_started_at_once_the_younger_gives_the_drone_up(monkeypatch):
+    from tools.net import Keys
+
+    keys = Keys("hunt")
+    live: set = set()
+    asked = []
+
+    def tokens(session, key):  # the elder (incarnation 7) shows up between our two looks
+        asked.append(key)
+        if len(asked) == 2:
+            live.add(keys.alive_radio(0, 7))
+        return set(live)
+
+    class Session:
+        def liveliness(self):
+            return self
+
+        def declare_token(self, key):
+            return _Token(key, live)
+
+    monkeypatch.setattr(radio, "live_tokens", tokens)
+    robots = rb.parse({"arena": {"size": [4, 4]}, "target": {"body": "t"},
+                       "robots": [{"name": "a", "uri": "radio://0/80/2M/E7E7E7E701", "id": 0, "start": [1, 1]},
+                                  {"name": "b", "uri": "radio://0/80/2M/E7E7E7E702", "id": 1, "start": [2, 1]}]}).robots
+    held: list = []
+    kept = radio.claim_drones(Session(), keys, robots, 9, held)
+    assert [r.name for r in kept] == ["b"]  # agent 0's drone is the elder's; agent 1's is ours
+    assert live == {keys.alive_radio(0, 7), keys.alive_radio(1, 9)} and len(held) == 1

@@ -56,7 +56,8 @@ def roles(n_agents: int, p: str) -> dict[str, dict]:
         ),
         "radio": (
             {"declare_subscriber": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"],
-             "put": [f"{p}/radio/status"], "declare_queryable": [f"{p}/radio/stop"], "reply": [f"{p}/radio/stop"], **listen_alive},
+             "put": [f"{p}/radio/status"], "declare_queryable": [f"{p}/radio/stop"], "reply": [f"{p}/radio/stop"],
+             "liveliness_token": [f"{p}/alive/radio/**"], **listen_alive},
             {"put": [f"{p}/agent/*/setpoint", f"{p}/world/poses", f"{p}/world/state"], "query": [f"{p}/radio/stop"], **hear_alive,
              "reply": [f"{p}/alive/**"]},
         ),

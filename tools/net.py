@@ -92,6 +92,7 @@ class Keys:
         self.alive_recorder = f"{p}/alive/recorder"
         self.radio_status = f"{p}/radio/status"
         self.radio_stop = f"{p}/radio/stop"
+        self.alive_radios = f"{p}/alive/radio/**"
         self.alive_viewer = f"{p}/alive/viewer"
         self.everything = f"{p}/**"
 
@@ -118,6 +119,18 @@ class Keys:
 
     def alive_agent_any(self, agent_id: int) -> str:
         return f"{self.prefix}/alive/agent/{agent_id}/**"
+
+    def alive_radio(self, agent_id: int, incarnation: int) -> str:
+        """A radio bridge's token for the drone of one agent: one bridge flies it."""
+        return f"{self.prefix}/alive/radio/{agent_id}/{incarnation}"
+
+    def radio_token(self, key: str) -> tuple[int, int] | None:
+        """(agent id, bridge incarnation) of a `alive_radio` key, or None."""
+        parts = str(key)[len(self.prefix) + 1:].split("/")
+        if parts[:2] != ["alive", "radio"] or len(parts) != 4:
+            return None
+        agent, inc = _decimal(parts[2]), _decimal(parts[3])
+        return None if agent is None or inc is None else (agent, inc)
 
     def alive_coordinator(self, incarnation: int) -> str:
         return f"{self.prefix}/alive/coordinator/{incarnation}"

@@ -40,7 +40,7 @@ import numpy as np
 
 from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, setpoint_to_acceleration
 from agent.messages import Setpoint
-from tools.net import DropCounter, Keys, Stopper, open_session
+from tools.net import DropCounter, Keys, Stopper, incarnation, live_tokens, open_session
 from world.messages import Poses, WorldState
 from world.mocap import heading
 from world.robots import Robot, RobotConfig
@@ -623,23 +623,9 @@ def run(args) -> int:
     if unknown:
         print(f"hunt radio: error: no robot named {unknown[0]!r} in {config.source}", file=sys.stderr, flush=True)
         return 2
+    keys = Keys(args.prefix)
     crazyflies = []
     bridge = Bridge(config, {}, args.rate)
-    for robot in chosen:
-        cf = connect_crazyflie(robot)
-        if cf is None:
-            continue
-        crazyflies.append(cf)
-        problem = configure(cf, robot)
-        if problem:
-            log.warning("%s: firmware set-up failed (%s): it stays on the ground", robot.name, problem)
-            continue
-        bridge.attach(DroneLink(robot, cf, config.height))
-    if not bridge.links:
-        print("hunt radio: error: no robot could be reached", file=sys.stderr, flush=True)
-        _close(crazyflies)
-        return 1
-    keys = Keys(args.prefix)
 
     def on_stop(query) -> None:
         try:
@@ -651,21 +637,44 @@ def run(args) -> int:
 
     try:
         with open_session(args) as session:
-            status = session.declare_publisher(keys.radio_status)
-            entities = [  # held: each lives as long as its object
-                status,
-                session.declare_subscriber(keys.setpoints, lambda s: bridge.on_setpoint(s.payload.to_bytes(), str(s.key_expr))),
-                session.declare_subscriber(keys.world_poses, lambda s: bridge.on_poses(s.payload.to_bytes(), str(s.key_expr))),
-                session.declare_subscriber(keys.world_state, lambda s: bridge.on_world(s.payload.to_bytes(), str(s.key_expr))),
-                session.declare_queryable(keys.radio_stop, on_stop),
-                session.liveliness().declare_subscriber(
-                    keys.alive_agents, lambda s: bridge.on_alive(str(s.key_expr), not str(s.kind).endswith("DELETE")), history=True),
-            ]
+            tokens = []
             try:
-                bridge.run(stopper, lambda st: status.put(st.pack()))
+                chosen = claim_drones(session, keys, chosen, incarnation(), tokens)
+                if not chosen:
+                    print("hunt radio: error: every chosen drone is flown by another bridge; this one connects none",
+                          file=sys.stderr, flush=True)
+                    return 1
+                for robot in chosen:
+                    cf = connect_crazyflie(robot)
+                    if cf is None:
+                        continue
+                    crazyflies.append(cf)
+                    problem = configure(cf, robot)
+                    if problem:
+                        log.warning("%s: firmware set-up failed (%s): it stays on the ground", robot.name, problem)
+                        continue
+                    bridge.attach(DroneLink(robot, cf, config.height))
+                if not bridge.links:
+                    print("hunt radio: error: no robot could be reached", file=sys.stderr, flush=True)
+                    return 1
+                status = session.declare_publisher(keys.radio_status)
+                entities = [  # held: each lives as long as its object
+                    status,
+                    session.declare_subscriber(keys.setpoints, lambda s: bridge.on_setpoint(s.payload.to_bytes(), str(s.key_expr))),
+                    session.declare_subscriber(keys.world_poses, lambda s: bridge.on_poses(s.payload.to_bytes(), str(s.key_expr))),
+                    session.declare_subscriber(keys.world_state, lambda s: bridge.on_world(s.payload.to_bytes(), str(s.key_expr))),
+                    session.declare_queryable(keys.radio_stop, on_stop),
+                    session.liveliness().declare_subscriber(
+                        keys.alive_agents, lambda s: bridge.on_alive(str(s.key_expr), not str(s.kind).endswith("DELETE")), history=True),
+                ]
+                try:
+                    bridge.run(stopper, lambda st: status.put(st.pack()))
+                finally:
+                    for e in entities:
+                        e.undeclare()
             finally:
-                for e in entities:
-                    e.undeclare()
+                for t in tokens:
+                    t.undeclare()
     finally:
         _close(crazyflies)
     report = bridge.report()
@@ -675,6 +684,46 @@ def run(args) -> int:
         for name, r in report.items():
             print(f"{name}: {r['state']}, {r['sent']} commands sent, {r['clamped']} setpoints clamped, {r['refused']} refused", flush=True)
     return 0
+
+
+def claim_drones(session, keys: Keys, robots, me: int, tokens: list) -> list:
+    """The robots this bridge may fly: those whose agent's drone no other live bridge holds (one liveliness token
+    `<p>/alive/radio/<agent>/<incarnation>` per drone, declared here and appended to `tokens`). Before any radio
+    link is opened: a second `hunt radio` for the same drones leaves them alone, with one line each; two started
+    at once: the younger gives way."""
+    def holders() -> dict[int, set[int]]:
+        out: dict[int, set[int]] = {}
+        for key in live_tokens(session, keys.alive_radios):
+            t = keys.radio_token(key)
+            if t is not None:
+                out.setdefault(t[0], set()).add(t[1])
+        return out
+
+    def leave(robot, other: int) -> None:
+        print(f"hunt radio: {robot.name} (agent {robot.agent_id}) is flown by another bridge (incarnation {other}); "
+              "this one leaves it alone", file=sys.stderr, flush=True)
+
+    taken = holders()
+    mine = []
+    for robot in robots:
+        if taken.get(robot.agent_id):
+            leave(robot, min(taken[robot.agent_id]))
+        else:
+            tokens.append(session.liveliness().declare_token(keys.alive_radio(robot.agent_id, me)))
+            mine.append((robot, tokens[-1]))
+    if not mine:
+        return []
+    taken = holders()  # another bridge that asked at the same moment: the elder keeps the drone
+    kept = []
+    for robot, token in mine:
+        elder = min((i for i in taken.get(robot.agent_id, ()) if i < me), default=None)
+        if elder is None:
+            kept.append(robot)
+        else:
+            token.undeclare()
+            tokens.remove(token)
+            leave(robot, elder)
+    return kept
 
 
 def _close(crazyflies) -> None:
