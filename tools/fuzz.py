@@ -49,8 +49,8 @@ RECEIVERS = {
 }
 TOKENS_ALIVE = 32  # malformed tokens held at a time: a new one undeclares the oldest
 # A token is a declaration: every session's routing tables take it and its undeclaration. At an even share
-# (3 of 14 kinds: ~210 declared and ~210 undeclared a second) 2 cores saturate (the router alone 41 % CPU)
-# and the sender falls to ~86 % of 1 kHz; messages are what the rate is about.
+# (3 of 14 kinds: ~170 declared and ~170 undeclared a second) 2 cores saturate (the router alone 41 % CPU)
+# and the sender falls to ~81 % of 1 kHz; messages are what the rate is about.
 TOKEN_SHARE = 0.02
 BURST_S = 0.005  # s between the sender's wake-ups
 DRAIN_S = 2.0  # s left for the queues to empty before the tokens and the session go
