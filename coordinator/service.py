@@ -225,12 +225,13 @@ class Coordinator(Shell):
                 self.drops.drop(key, f"a world state of episode {w.episode}, not {episode}")
                 return None
             return WAIT
-        if any(a not in self._agents_seen for a in w.agent_ids.tolist()):
+        listed = w.agent_ids.tolist()
+        if any(a not in self._agents_seen for a in listed):
             # the world saw an agent's token that has not reached us yet (tokens to two subscribers are not
             # ordered): taken without it, the round would refuse that agent's turn and it would not plan
             return WAIT
         accepted = self.agents.accepted_names()
-        self.rounds.world(w.tick, [a for a in w.agent_ids.tolist() if a in accepted], w.arena)
+        self.rounds.world(w.tick, [a for a in listed if a in accepted], w.arena)
         return None
 
     def _deadlines(self) -> None:

@@ -5,6 +5,7 @@ And once through cflib's real `Crazyflie` over an in-process link (tests/sim_lin
 from __future__ import annotations
 
 import math
+import subprocess
 
 import numpy as np
 import pytest
@@ -15,8 +16,10 @@ from cflib.crazyflie.supervisor import Supervisor
 
 from agent.dynamics import max_acceleration
 from agent.messages import Setpoint
+from tests.test_distributed import HUNT, ROOT, prefix, router
 from tools import radio
 from tools.firmware import SimCrazyflie
+from tools.net import Keys
 from tools.radio import Bridge, DroneLink
 from world import robots as rb
 from world.messages import Poses, Ring, WorldState
@@ -498,11 +501,6 @@ def test_radio_without_a_dongle_or_with_an_unknown_robot_is_one_clear_line():
 def test_a_second_bridge_for_a_drone_another_bridge_flies_leaves_it_alone_before_opening_a_link(tmp_path):
     """Two `hunt radio` for one drone (two companion computers given the same robots file) sent it two command
     streams, and one's failsafe landing fought the other's setpoints."""
-    import subprocess
-
-    from tests.test_distributed import HUNT, ROOT, prefix, router
-    from tools.net import Keys
-
     endpoint = f"unixsock-stream/{tmp_path}/router.sock"
     tag = prefix()
     r = router(endpoint)
@@ -529,8 +527,6 @@ class _Token:
 
 
 def test_two_bridges_started_at_once_the_younger_gives_the_drone_up(monkeypatch):
-    from tools.net import Keys
-
     keys = Keys("hunt")
     live: set = set()
     asked = []

@@ -26,6 +26,7 @@ Safety rules, per drone:
 
 from __future__ import annotations
 
+import contextlib
 import getpass
 import json
 import logging
@@ -635,48 +636,41 @@ def run(args) -> int:
         names = bridge.stop(by)
         query.reply(query.key_expr, pack({"schema": STOP_ACK_SCHEMA, "drones": names, "host": socket.gethostname()}))
 
-    try:
-        with open_session(args) as session:
-            tokens = []
-            try:
-                chosen = claim_drones(session, keys, chosen, incarnation(), tokens)
-                if not chosen:
-                    print("hunt radio: error: every chosen drone is flown by another bridge; this one connects none",
-                          file=sys.stderr, flush=True)
-                    return 1
-                for robot in chosen:
-                    cf = connect_crazyflie(robot)
-                    if cf is None:
-                        continue
-                    crazyflies.append(cf)
-                    problem = configure(cf, robot)
-                    if problem:
-                        log.warning("%s: firmware set-up failed (%s): it stays on the ground", robot.name, problem)
-                        continue
-                    bridge.attach(DroneLink(robot, cf, config.height))
-                if not bridge.links:
-                    print("hunt radio: error: no robot could be reached", file=sys.stderr, flush=True)
-                    return 1
-                status = session.declare_publisher(keys.radio_status)
-                entities = [  # held: each lives as long as its object
-                    status,
-                    session.declare_subscriber(keys.setpoints, lambda s: bridge.on_setpoint(s.payload.to_bytes(), str(s.key_expr))),
-                    session.declare_subscriber(keys.world_poses, lambda s: bridge.on_poses(s.payload.to_bytes(), str(s.key_expr))),
-                    session.declare_subscriber(keys.world_state, lambda s: bridge.on_world(s.payload.to_bytes(), str(s.key_expr))),
-                    session.declare_queryable(keys.radio_stop, on_stop),
-                    session.liveliness().declare_subscriber(
-                        keys.alive_agents, lambda s: bridge.on_alive(str(s.key_expr), not str(s.kind).endswith("DELETE")), history=True),
-                ]
-                try:
-                    bridge.run(stopper, lambda st: status.put(st.pack()))
-                finally:
-                    for e in entities:
-                        e.undeclare()
-            finally:
-                for t in tokens:
-                    t.undeclare()
-    finally:
-        _close(crazyflies)
+    with contextlib.ExitStack() as held:  # undone in reverse: entities, tokens, the session, then the links
+        held.callback(_close, crazyflies)
+        session = held.enter_context(open_session(args))
+        tokens: list = []
+        held.callback(lambda: [t.undeclare() for t in tokens])
+        chosen = claim_drones(session, keys, chosen, incarnation(), tokens)
+        if not chosen:
+            print("hunt radio: error: every chosen drone is flown by another bridge; this one connects none",
+                  file=sys.stderr, flush=True)
+            return 1
+        for robot in chosen:
+            cf = connect_crazyflie(robot)
+            if cf is None:
+                continue
+            crazyflies.append(cf)
+            problem = configure(cf, robot)
+            if problem:
+                log.warning("%s: firmware set-up failed (%s): it stays on the ground", robot.name, problem)
+                continue
+            bridge.attach(DroneLink(robot, cf, config.height))
+        if not bridge.links:
+            print("hunt radio: error: no robot could be reached", file=sys.stderr, flush=True)
+            return 1
+        status = session.declare_publisher(keys.radio_status)
+        entities = [  # held: each lives as long as its object
+            status,
+            session.declare_subscriber(keys.setpoints, lambda s: bridge.on_setpoint(s.payload.to_bytes(), str(s.key_expr))),
+            session.declare_subscriber(keys.world_poses, lambda s: bridge.on_poses(s.payload.to_bytes(), str(s.key_expr))),
+            session.declare_subscriber(keys.world_state, lambda s: bridge.on_world(s.payload.to_bytes(), str(s.key_expr))),
+            session.declare_queryable(keys.radio_stop, on_stop),
+            session.liveliness().declare_subscriber(
+                keys.alive_agents, lambda s: bridge.on_alive(str(s.key_expr), not str(s.kind).endswith("DELETE")), history=True),
+        ]
+        held.callback(lambda: [e.undeclare() for e in entities])
+        bridge.run(stopper, lambda st: status.put(st.pack()))
     report = bridge.report()
     if args.json:
         print(json.dumps({"radio": report, "dropped_messages": bridge.drops.count}, separators=(",", ":")), flush=True)
