@@ -157,7 +157,7 @@ class NoTable:
 
 class AgentProcess(Shell):
     def __init__(self, session, keys: Keys, agent_id: int, params: Params, stale_after: float, query_timeout: float,
-                 lockstep: bool = False, hello: Hello | None = None) -> None:
+                 lockstep: bool = False, hello: Hello | None = None, stopper: Stopper | None = None) -> None:
         self.session, self.keys, self.agent_id = session, keys, agent_id
         self.params = params
         self.hello = hello if hello is not None else Hello(agent_id, incarnation(), code_version(), flat_fields(params))
@@ -199,7 +199,9 @@ class AgentProcess(Shell):
             session.declare_subscriber(keys.hellos, self._on_hello),
         ]
         if lockstep:  # plan from the first tick, as in-process: announce only once the coordinator is seen
-            self._coordinator_seen.wait(COORDINATOR_WAIT)
+            deadline = time.monotonic() + COORDINATOR_WAIT  # SIGTERM meanwhile ends the wait, not 30 s later
+            while not self._coordinator_seen.wait(0.1) and time.monotonic() < deadline and not (stopper and stopper.stopped):
+                pass
         self._entities.append(session.liveliness().declare_token(keys.alive_agent(agent_id, self.me, self.hello.fingerprint)))
 
     def _on_token(self, sample) -> None:
@@ -438,7 +440,7 @@ def run(args, params: Params) -> int:
             refuse_if_taken(session, keys, hello)
             warm_up(params)
             with AgentProcess(session, keys, args.id, params, args.stale_after, args.query_timeout / 1e3,
-                              args.lockstep, hello) as proc:
+                              args.lockstep, hello, stopper) as proc:
                 proc.run(stopper)
     except Duplicate as exc:
         print(f"hunt agent: error: {exc}", file=sys.stderr, flush=True)

@@ -285,3 +285,22 @@ def test_two_swarms_share_one_router_under_two_prefixes(tmp_path):
         code, ref, _ = hunt("sim", "--inprocess", "--json", *flags)
         assert all(got[k] == ref[k] for k in SAME), "one swarm heard the other"
         assert got["dropped_messages"] == 0 and leftovers(tag) == []
+
+
+def test_a_lockstep_agent_waiting_for_a_coordinator_stops_at_once_on_sigterm(tmp_path):
+    """CI once saw `hunt agent --lockstep` outlive SIGTERM by 20 s: it waited up to 30 s for a coordinator before
+    announcing itself, deaf to the signal."""
+    endpoint = f"unixsock-stream/{tmp_path}/router.sock"
+    r = router(endpoint)
+    try:
+        tag = prefix()
+        p = subprocess.Popen(HUNT + ["agent", "--id", "0", "--lockstep", "--prefix", tag, "--mode", "client", "--connect", endpoint,
+                                     "--no-multicast-scouting"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        time.sleep(5.0)  # past its warm-up: waiting for a coordinator that never comes
+        assert p.poll() is None
+        stopped = time.monotonic()
+        p.terminate()
+        _, err = p.communicate(timeout=30)
+        assert time.monotonic() - stopped < 3.0 and "Traceback" not in err, err
+    finally:
+        r.close()
