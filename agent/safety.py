@@ -44,6 +44,13 @@ ESCAPE_HOLDS = (2, 4, 7, 10, 15, 20)  # periods an escape maneuver holds its inp
 ESCAPE_GAIN = 0.01  # m: an escape maneuver replaces the QP's answer only if it keeps this much more clearance
 SOFT_CAP = 0.95  # a moving-obstacle row never asks for more than this share of the attitude limit along its normal
 ESCAPING = "escaping"  # the key under which an agent's `modes` keeps the escape input it flew last tick
+EVADING = "evading"  # the key under which it keeps the evasion plan it flew last tick
+EVASION_SEGMENTS = 6  # an evasion plan: this many inputs, each held EVASION_HOLD periods, then braking
+EVASION_HOLD = 3
+EVASION_TARGET = 0.1  # m beyond `safety_gap`: the clearance an evasion plan asks of every sample
+EVASION_ROUNDS = 3  # linearisations of one evasion plan (sequential convex programming)
+EVASION_REACH = 1.0  # m: things farther than this beyond their clearance from a plan's trajectory are left out
+EVASION_WEIGHT = 1e-6  # cost of a unit input change (m/s^2)^2 against a metre of clearance short, squared
 
 
 @dataclass(frozen=True)
@@ -323,7 +330,7 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
     ub = scene.u_brake[row]
     hard = hard_constraints(scene, row)
     kept = {} if modes is None else modes
-    held = kept.get(ESCAPING)
+    held, plan_held = kept.get(ESCAPING), kept.get(EVADING)
     families, chosen = moving_constraints(scene, row, kept)
     if not families and not len(hard.b) and np.hypot(*u_nominal) <= d.a_max:
         best, miss = u_nominal.copy(), 0.0
@@ -346,15 +353,29 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
         return ub * min(1.0, d.a_max / max(float(np.hypot(*ub)), 1e-12)), "braking"
     if miss > MET:  # the QP's answer leaves a moving obstacle too close: a longer maneuver may get out of its way
         inputs, margins = escapes(scene, row, hard)
+        answer, status, margin = best, "yielding", -np.inf
         if len(margins):
             pick = _committed(inputs, margins, held)
             # an escape under way is kept unless the QP's answer is clearly better, so it is flown, not dithered
             gain = -ESCAPE_GAIN if held is not None else ESCAPE_GAIN
             if margins[pick] > escape_margin(scene, row, best) + gain:
-                if modes is not None:
-                    modes[ESCAPING] = tuple(float(c) for c in inputs[pick])
-                return inputs[pick], "escaping"
-        return best, "yielding"
+                answer, status, margin = inputs[pick], "escaping", float(margins[pick])
+        if not np.isfinite(margin):
+            centers, need = surroundings(scene, row)
+            trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (best - ub)
+            margin = trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
+        guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))]
+        if plan_held is not None:
+            guesses.insert(0, np.asarray(plan_held))
+        plan, plan_margin = evasion(scene, row, hard, u_nominal, guesses)
+        gain = -ESCAPE_GAIN if plan_held is not None else ESCAPE_GAIN
+        if plan is not None and plan_margin > margin + gain:
+            if modes is not None:
+                modes[EVADING] = tuple(tuple(float(c) for c in u) for u in plan)
+            return plan[0].copy(), "evading"
+        if status == "escaping" and modes is not None:
+            modes[ESCAPING] = tuple(float(c) for c in answer)
+        return answer, status
     return best, ("free" if _close(best, u_nominal) else "filtered")
 
 
@@ -425,6 +446,142 @@ def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:
         return np.inf
     dd = pos[:, None, :] - scene.moving_tracks
     return float((np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius).min())
+
+
+@functools.lru_cache(maxsize=16)
+def evasion_rows(dt: float, alpha: float, gain: float, steps: int, segments: int, hold: int) -> tuple[np.ndarray, ...]:
+    """(R, M, RV, MV) for one axis: holding inputs u_0 .. u_K-1 for `hold` periods each from now and braking after,
+    the position at sample s (t = (s + 1) dt) is R[s] . [p, v, a] + M[s] . u and the velocity RV[s] . [p, v, a] +
+    MV[s] . u, u the K inputs along that axis."""
+    fx, fu = discrete_model(dt, alpha)
+    axis = [0, 2, 4]
+    f, g = fx[np.ix_(axis, axis)], fu[axis, 0]
+    brake = f - np.outer(g, [0.0, gain, 0.0])
+    x, xu = np.eye(3), np.zeros((3, segments))
+    r, m, rv, mv = np.zeros((steps, 3)), np.zeros((steps, segments)), np.zeros((steps, 3)), np.zeros((steps, segments))
+    for s in range(steps):
+        k = s // hold
+        if k < segments:
+            x, xu = f @ x, f @ xu
+            xu[:, k] += g
+        else:
+            x, xu = brake @ x, brake @ xu
+        r[s], m[s], rv[s], mv[s] = x[0], xu[0], x[1], xu[1]
+    for a in (r, m, rv, mv):
+        a.setflags(write=False)
+    return r, m, rv, mv
+
+
+def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """What agent `row` keeps clear of over the horizon: centres (S, T, 2) at the samples and the distance (T,)
+    each needs: the moving obstacles as predicted, the static ones, the other agents braking."""
+    steps = len(scene.m) - 1
+    own = scene.radii[row] + scene.params.safety_gap
+    others = np.arange(len(scene.radii)) != row
+    centers = [scene.moving_tracks,
+               np.broadcast_to(scene.static_centers[None], (steps,) + scene.static_centers.shape),
+               scene.base[others, :-1].transpose(1, 0, 2)]
+    need = [scene.moving_radii + own, scene.static_radii + own, scene.radii[others] + own]
+    return np.concatenate(centers, axis=1), np.concatenate(need)
+
+
+def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray, arena: tuple[float, float],
+                      own: float) -> float:
+    """The least clearance (m) beyond what is needed of a trajectory `points` (S, 2) to `centers` (S, T, 2) and
+    the walls: negative where it comes closer than `safety_gap`."""
+    d = points[:, None, :] - centers
+    gap = np.hypot(d[..., 0], d[..., 1]) - need
+    w, h = arena
+    walls = np.stack([points[:, 0], w - points[:, 0], points[:, 1], h - points[:, 1]], axis=-1) - own
+    return float(min(gap.min(initial=np.inf), walls.min()))
+
+
+def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarray,
+            guesses: list[np.ndarray]) -> tuple[np.ndarray | None, float]:
+    """An evasion plan: EVASION_SEGMENTS inputs held EVASION_HOLD periods each, then braking, that keeps the
+    most clearance (up to EVASION_TARGET) from everything `surroundings` names and the walls, its first input
+    meeting every hard row (so the guarantee stands: braking after it is safe). The clearance is not convex;
+    from each guess (K, 2) it is linearised at the plan's trajectory (tangent half-planes, as in the QP) and the
+    QP solved again, EVASION_ROUNDS times. Returns the best plan found and its margin (`trajectory_margin`)."""
+    p, d = scene.params, scene.drone
+    steps = len(scene.m) - 1
+    k_seg = EVASION_SEGMENTS
+    r, m, rv, mv = evasion_rows(d.dt, d.alpha, p.brake_gain, steps, k_seg, EVASION_HOLD)
+    x0 = scene.axes[row]
+    free, v_free = r @ x0, rv @ x0
+    centers, need = surroundings(scene, row)
+    own = scene.radii[row] + p.safety_gap
+    best, best_margin = None, -np.inf
+    for guess in guesses:
+        plan = np.asarray(guess, dtype=float)
+        for _ in range(EVASION_ROUNDS):
+            plan = _evasion_step(plan, free, v_free, m, mv, centers, need, own, scene.arena, hard, u_nominal, d.a_max)
+            if plan is None:
+                break
+            margin = trajectory_margin(free + m @ plan, centers, need, scene.arena, own)
+            if margin > best_margin:
+                best, best_margin = plan, margin
+            if margin >= EVASION_TARGET - 1e-6:
+                break
+    return best, best_margin
+
+
+def _evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):
+    """One linearisation of `evasion`: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2)
+    and a shortfall s >= 0, every sample of the trajectory within EVASION_REACH of something kept behind the
+    tangent half-plane at it, EVASION_TARGET - s beyond its clearance. None if the solver refuses."""
+    k_seg = len(plan)
+    nv = 2 * k_seg + 1
+    traj = free + m @ plan
+    rows, rhs = [], []
+    d = traj[:, None, :] - centers
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    s_idx, t_idx = np.nonzero(dist - need < EVASION_REACH)
+    if len(s_idx):
+        n = d[s_idx, t_idx] / dist[s_idx, t_idx, None]
+        a = np.zeros((len(s_idx), nv))
+        a[:, : 2 * k_seg] = (m[s_idx][:, :, None] * n[:, None, :]).reshape(len(s_idx), -1)
+        a[:, -1] = 1.0
+        rows.append(a)
+        rhs.append(need[t_idx] + EVASION_TARGET - np.einsum("ij,ij->i", n, free[s_idx] - centers[s_idx, t_idx]))
+    w, h = arena
+    for axis, size in ((0, w), (1, h)):
+        for sign, bound in ((1.0, own), (-1.0, own - size)):  # sign * x >= bound
+            near = np.flatnonzero(sign * traj[:, axis] - bound < EVASION_REACH)
+            if len(near):
+                a = np.zeros((len(near), nv))
+                a[:, axis : 2 * k_seg : 2] = sign * m[near]
+                a[:, -1] = 1.0
+                rows.append(a)
+                rhs.append(bound + EVASION_TARGET - sign * free[near, axis])
+    normals, inner = input_polygon()
+    for k in range(k_seg):  # every input within the attitude limit, every segment's end within SPEED_CAP
+        a = np.zeros((len(normals), nv))
+        a[:, 2 * k : 2 * k + 2] = -normals
+        rows.append(a)
+        rhs.append(np.full(len(normals), -a_max * inner))
+        end = min((k + 1) * EVASION_HOLD, len(m)) - 1
+        a = np.zeros((len(normals), nv))
+        a[:, : 2 * k_seg] = -(mv[end][None, :, None] * normals[:, None, :]).reshape(len(normals), -1)
+        rows.append(a)
+        rhs.append(-SPEED_CAP * inner + normals @ v_free[end])
+    if len(hard.b):  # the first input meets every hard row
+        a = np.zeros((len(hard.b), nv))
+        a[:, :2] = hard.a
+        rows.append(a)
+        rhs.append(hard.b - TOLERANCE)
+    slack = np.zeros((1, nv))
+    slack[0, -1] = 1.0
+    rows.append(slack)
+    rhs.append(np.zeros(1))
+    g = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0])
+    a0 = np.zeros(nv)
+    a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
+    try:
+        x = quadprog.solve_qp(g, a0, np.vstack(rows).T, np.concatenate(rhs), 0)[0]
+    except ValueError:
+        return None
+    return x[: 2 * k_seg].reshape(k_seg, 2)
 
 
 def _alternatives(chosen: dict, scene: SafetyScene, row: int) -> list[dict]:

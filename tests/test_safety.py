@@ -126,7 +126,7 @@ def test_a_moving_obstacle_coming_at_a_resting_agent_is_stepped_aside_from():
     obstacle, velocity = np.array([[4.0, 7.5]]), np.array([[0.5, 0.0]])  # radius 0.8, straight at it
     hold = lambda t, i, xs: -2.0 * (xs[i, 0:2] - (7.5, 7.5)) - 2.0 * xs[i, 2:4]  # it wants to stay put
     worst, statuses = fly(x, hold, obstacle, np.array([0.8]), velocity, ticks=150)
-    assert worst["moving"] > 0 and any(s in ("filtered", "escaping", "yielding") for s in statuses)
+    assert worst["moving"] > 0 and any(s in ("filtered", "escaping", "evading", "yielding") for s in statuses)
 
 
 def test_an_agent_pinned_in_a_corner_by_a_moving_obstacle_gets_a_defined_answer():
@@ -134,7 +134,47 @@ def test_an_agent_pinned_in_a_corner_by_a_moving_obstacle_gets_a_defined_answer(
     obstacle, velocity = np.array([[3.0, 3.0]]), np.array([[-0.5, -0.5]])  # a big one sweeps the corner
     worst, statuses = fly(x, lambda t, i, xs: np.zeros(2), obstacle, np.array([1.2]), velocity, ticks=60)
     assert worst["wall"] > 0  # walls hold even then
-    assert set(statuses) <= {"free", "filtered", "yielding", "escaping"}
+    assert set(statuses) <= {"free", "filtered", "yielding", "escaping", "evading"}
+
+
+# agent 0 of moving-50 seed 7010 at 21.5 s and the ten moving obstacles within 2.5 m of it (a pocket closing in)
+POCKET_AGENT = state((11.426, 9.395), v=(-0.03, 0.122), a=(0.141, -0.232))
+POCKET = np.array([[11.866, 6.691], [9.166, 8.85], [11.527, 6.427], [12.944, 11.115], [10.506, 9.136], [8.921, 9.188],
+                   [10.648, 12.078], [11.457, 10.576], [12.249, 11.309], [12.897, 9.406]])
+POCKET_RADII = np.array([0.473, 0.588, 0.877, 0.506, 0.539, 0.502, 0.513, 0.906, 0.338, 0.671])
+POCKET_VELOCITIES = np.array([[-0.1588, 0.1317], [-0.2633, -0.2938], [0.2015, -0.0553], [0.0047, -0.0869],
+                              [0.1158, -0.0628], [-0.0475, -0.3811], [0.3455, -0.272], [0.0069, -0.0058],
+                              [-0.0644, 0.0983], [-0.3529, -0.2523]])
+
+
+@pytest.mark.parametrize("evade", [True, False])
+def test_an_agent_in_a_closing_pocket_of_moving_obstacles_gets_out_by_an_evasion_plan(evade, monkeypatch):
+    # one input then braking, and the escapes' constant inputs, do not get it out (it touched one in the bench);
+    # a planned sequence of inputs does, and keeps the gap
+    if not evade:
+        monkeypatch.setattr(safety, "evasion", lambda *args: (None, -math.inf))
+    hold = lambda t, i, xs: -2.0 * (xs[i, 0:2] - POCKET_AGENT[0:2]) - 2.0 * xs[i, 2:4]  # it wants to stay put
+    worst, statuses = fly(POCKET_AGENT[None].copy(), hold, POCKET, POCKET_RADII, POCKET_VELOCITIES, ticks=40)
+    if evade:
+        assert worst["moving"] >= PARAMS.safety_gap - 1e-3 and "evading" in statuses
+    else:
+        assert worst["moving"] < 0
+
+
+def test_an_evasion_plan_flown_on_the_drone_model_keeps_the_margin_it_claims():
+    scene = SafetyScene(POCKET_AGENT[None], np.array([R]), POCKET, POCKET_VELOCITIES, POCKET_RADII, ARENA, PARAMS, DRONE)
+    hard = safety.hard_constraints(scene, 0)
+    plan, margin = safety.evasion(scene, 0, hard, np.zeros(2), [np.zeros((safety.EVASION_SEGMENTS, 2))])
+    assert plan is not None
+    assert np.all(hard.a @ plan[0] >= hard.b - 1e-6) and np.all(np.hypot(*plan.T) <= A_MAX + 1e-9)
+    x, points = POCKET_AGENT.copy(), []
+    for s in range(len(scene.m) - 1):  # each input held EVASION_HOLD periods, then braking
+        k = s // safety.EVASION_HOLD
+        x = step(x, plan[k] if k < len(plan) else -PARAMS.brake_gain * x[2:4])
+        points.append(x[0:2])
+        assert np.hypot(*x[2:4]) <= safety.SPEED_CAP + 1e-9
+    centers, need = safety.surroundings(scene, 0)
+    assert safety.trajectory_margin(np.array(points), centers, need, ARENA, R + PARAMS.safety_gap) == pytest.approx(margin, abs=1e-9)
 
 
 def test_broken_assumptions_still_get_an_answer_no_closer_than_braking():
