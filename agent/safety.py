@@ -9,7 +9,8 @@ from then on, the drone stays `safety_gap` clear of
   - every other agent that brakes the same way (each agent takes its `pair_share` of what a pair needs),
 and (soft: when nothing admissible meets them, as little violation as possible) stays clear of every moving
 obstacle, predicted at constant velocity bouncing off the walls, over `safety_horizon` seconds; where the QP's
-one input cannot get out of a moving obstacle's way, longer escape maneuvers are searched (`escapes`).
+one input cannot get out of a moving obstacle's way, longer escape maneuvers are searched (`escapes`), then a
+planned sequence of inputs (`evasion`).
 
 The drone model is linear and so is the backup, so the braking trajectory is affine in u: position at sample s
 is B_s + m_s (u - u_b) with B_s the trajectory of braking from now (u = u_b). "Outside a circle" is replaced by
@@ -60,6 +61,7 @@ class SafetyParams:
     safety_horizon: float = 3.0  # s: braking trajectories and moving obstacles are checked this far ahead
     pair_share: float = 0.5  # of a pair's requirement each agent takes on (the other takes the rest)
     moving_weight: float = 1e4  # cost of a unit violation of a moving-obstacle constraint, against 1 per (m/s^2)^2
+    moving_horizon: float = 3.0  # s: how far ahead a moving obstacle's soft rows look (escapes and evasion: safety_horizon)
 
 
 @functools.lru_cache(maxsize=16)
@@ -230,10 +232,11 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
     p, d = scene.params, scene.drone
     if not len(scene.moving_radii):
         return [], {}
-    base = scene.base[row, :-1]  # (S, 2): the samples at t = dt .. S dt
-    m = scene.m[:-1]
+    samples = min(max(int(round(p.moving_horizon / d.dt)), 1), len(scene.m) - 1)
+    base = scene.base[row, :samples]  # (S, 2): the samples at t = dt .. S dt
+    m = scene.m[:samples]
     ub = scene.u_brake[row]
-    rel = base[:, None, :] - scene.moving_tracks  # (S, Mm, 2)
+    rel = base[:, None, :] - scene.moving_tracks[:samples]  # (S, Mm, 2)
     dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
     need = scene.moving_radii + scene.radii[row] + p.safety_gap
     threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
@@ -325,7 +328,8 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
     `modes` (the agent's own, kept from tick to tick) holds how it avoids each moving obstacle in its way; it is
     updated. Returns (u, what happened): "free", "filtered", "yielding" (a moving obstacle's constraints could
     not all be met: the least violation), "escaping" (a maneuver longer than one period keeps more clearance: its
-    first input) or "braking" (the solver refused: the backup itself)."""
+    first input), "evading" (an evasion plan keeps more: its first input) or "braking" (the solver refused: the
+    backup itself)."""
     d = scene.drone
     ub = scene.u_brake[row]
     hard = hard_constraints(scene, row)

@@ -177,6 +177,17 @@ def test_an_evasion_plan_flown_on_the_drone_model_keeps_the_margin_it_claims():
     assert safety.trajectory_margin(np.array(points), centers, need, ARENA, R + PARAMS.safety_gap) == pytest.approx(margin, abs=1e-9)
 
 
+def test_moving_horizon_bounds_how_far_ahead_a_moving_obstacle_counts():
+    # an obstacle 1.25 m of surface gap away coming at 0.5 m/s reaches a resting agent in 2.5 s
+    x = state((7.5, 7.5))[None]
+    obstacle, velocity, radius = np.array([[5.05, 7.5]]), np.array([[0.5, 0.0]]), np.array([1.0])
+    for horizon, threatened in ((3.0, True), (1.0, False)):
+        params = SafetyParams(moving_horizon=horizon)
+        scene = SafetyScene(x, np.array([R]), obstacle, velocity, radius, ARENA, params, DRONE)
+        families, _ = safety.moving_constraints(scene, 0, {})
+        assert bool(families) == threatened
+
+
 def test_broken_assumptions_still_get_an_answer_no_closer_than_braking():
     # an agent already overlapping an obstacle at speed: the hard rows ask only to get no closer than braking
     x = state((5.0, 5.0), v=(1.4, 0.0))[None]
