@@ -9,12 +9,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agent.dynamics import Drone, advance, discrete_model
-from agent.kernels import jit, matmul
+from agent.kernels import inline, jit, matmul
 from agent.limits import limit_input_kernel
 from agent.lqr import EncirclementWeights, encirclement_gain, joint_encirclement_gain
 
@@ -36,10 +35,13 @@ class EncirclementLaw:
         return EncirclementLaw(k_self, k_other, arc, drone)
 
 
-@numba.vectorize(["float64(float64)"], cache=True)  # a ufunc: any array or a float, from Python or a kernel
 def wrap(angle):
-    """Angles into [-pi, pi)."""
+    """Angles into [-pi, pi): an array or a float, by numpy's (Python's) remainder; a kernel calls its compiled
+    copy `_wrap` (numba's remainder: the same bits, tests/test_kernels.py)."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+_wrap = inline(wrap)
 
 
 def slot_angles(n: int) -> np.ndarray:
@@ -98,7 +100,7 @@ def _polar_errors(states, target, phi_d, r_d, arc_sat):
         phidot = (px * vy - py * vx) / r2
         rddot = ((vx * vx + vy * vy) + (px * ax + py * ay)) / r - rdot * rdot / r
         phiddot = (px * ay - py * ax) / r2 - 2 * rdot * phidot / r
-        dphi = wrap(phi[i] - phi_d[i])
+        dphi = _wrap(phi[i] - phi_d[i])
         if math.isfinite(arc_sat):
             dphi = min(max(r * dphi, -arc_sat), arc_sat) / r
         e[i, 0] = r - r_d

@@ -108,7 +108,10 @@ def test_encirclement_kernels_equal_the_reference_to_the_bit():
         assert same(limits.limit_input(u, x, 1.5, 2.5), ref.limit_input(u, x, 1.5, 2.5))
         assert same(dynamics.step(x, u, 0.1), ref.step(x, u, 0.1))
         assert same(dynamics.step(x[0], u[0], 0.2), ref.step(x[0], u[0], 0.2))
-        assert same(encircle.wrap(phi * 7), ref.wrap(phi * 7))
+        edges = [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 2 * np.pi, 0.0, -0.0, 1e-300, -1e-300, 1e10, -1e10]
+        angles = np.r_[phi * 7, edges]
+        assert same(np.array([encircle._wrap(a) for a in angles]), ref.wrap(angles))  # the kernels' copy
+        assert same(encircle.wrap(angles), ref.wrap(angles))
 
 
 def test_obstacle_motion_equals_the_reference_to_the_bit():
