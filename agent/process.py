@@ -22,6 +22,7 @@ import pathlib
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from importlib import metadata
 
@@ -384,8 +385,9 @@ class AgentProcess(Shell):
 
 
 def refuse_if_taken(session, keys: Keys, hello: Hello) -> None:
-    """Before anything else: if another incarnation of this id is alive, show a token for a moment (so the
-    world records the duplicate) and raise Duplicate; the first keeps flying."""
+    """Before this agent announces itself: if another incarnation of this id is alive, show a token for a moment
+    (so the world records the duplicate) and raise Duplicate; the first keeps flying. `run` warms up meanwhile
+    (the first incarnation left the kernels cached: half a second)."""
     found = [keys.token(k) for k in live_tokens(session, keys.alive_agent_any(hello.agent_id))]
     others = [t[2] for t in found if t is not None and t[2] != hello.incarnation]
     if others:
@@ -437,8 +439,12 @@ def run(args, params: Params) -> int:
     hello = Hello(args.id, incarnation(), code_version(), flat_fields(params))
     try:
         with open_session(args) as session:
-            refuse_if_taken(session, keys, hello)
-            warm_up(params)
+            # The duplicate check mostly waits (live_tokens lets the session learn the others' tokens): warm up
+            # meanwhile; both are done before this agent announces itself.
+            with ThreadPoolExecutor(1) as pool:
+                check = pool.submit(refuse_if_taken, session, keys, hello)
+                warm_up(params)
+                check.result()
             with AgentProcess(session, keys, args.id, params, args.stale_after, args.query_timeout / 1e3,
                               args.lockstep, hello, stopper) as proc:
                 proc.run(stopper)
