@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from agent.dynamics import Drone, advance, discrete_model
 from agent.kernels import inline, jit, matmul
@@ -60,10 +59,72 @@ def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
     d = positions - target
     phi = np.arctan2(d[:, 1], d[:, 0])
     cost = np.abs(wrap(phi[:, None] - slot_angles(n)[None, :]))
-    rows, cols = linear_sum_assignment(cost)
-    slots = np.empty(n, dtype=np.int64)
-    slots[rows] = cols
-    return slots
+    if not np.isfinite(cost).all():
+        raise ValueError("the assignment's cost matrix contains invalid numeric entries")
+    return _assignment(cost)
+
+
+@jit
+def _assignment(cost):
+    """The column of each row minimising the total cost of a square matrix: scipy's linear_sum_assignment
+    (Crouse's shortest augmenting path, scipy/optimize/rectangular_lsap/rectangular_lsap.cpp of scipy 1.17)
+    transcribed: its operations in its order, so its assignment, ties included (tests/test_kernels.py). Our
+    own copy because importing scipy.optimize cost an agent's start 0.23 s, and it keeps the choice among
+    equally cheap assignments fixed across scipy versions (a later one subtracts the minimum cost first)."""
+    n = cost.shape[0]
+    u, v = np.zeros(n), np.zeros(n)  # the dual variables of rows and columns
+    shortest = np.empty(n)
+    path = np.full(n, -1)
+    col4row, row4col = np.full(n, -1), np.full(n, -1)
+    done_rows, done_cols = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    remaining = np.empty(n, dtype=np.int64)
+    for row in range(n):
+        # the shortest augmenting path from `row`
+        for it in range(n):
+            remaining[it] = n - it - 1  # in reverse: a constant matrix gives the identity
+        done_rows[:] = False
+        done_cols[:] = False
+        shortest[:] = np.inf
+        num_remaining, min_val, i, sink = n, 0.0, row, -1
+        while sink == -1:
+            index, lowest = -1, np.inf
+            done_rows[i] = True
+            for it in range(num_remaining):
+                j = remaining[it]
+                r = min_val + cost[i, j] - u[i] - v[j]
+                if r < shortest[j]:
+                    path[j] = i
+                    shortest[j] = r
+                if shortest[j] < lowest or (shortest[j] == lowest and row4col[j] == -1):  # ties: a new sink
+                    lowest = shortest[j]
+                    index = it
+            min_val = lowest
+            if min_val == np.inf:
+                raise ValueError("the assignment's cost matrix is infeasible")
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            done_cols[j] = True
+            num_remaining -= 1
+            remaining[index] = remaining[num_remaining]
+        # the dual update, then the augmentation along the path
+        u[row] += min_val
+        for i in range(n):
+            if done_rows[i] and i != row:
+                u[i] += min_val - shortest[col4row[i]]
+        for j in range(n):
+            if done_cols[j]:
+                v[j] -= min_val - shortest[j]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            col4row[i], j = j, col4row[i]
+            if i == row:
+                break
+    return col4row
 
 
 def polar_errors(states: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d: float, arc_sat: float = math.inf

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import quadprog
 from scipy.interpolate import CubicSpline
+from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -276,6 +277,19 @@ def obstacle_tracks(positions, velocities, radii, arena, steps, dt=0.1):
 
 def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def assignment(cost):
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty(len(rows), dtype=np.int64)
+    out[rows] = cols
+    return out
+
+
+def assign_slots(positions, target):
+    n = len(positions)
+    d = positions - target
+    return assignment(np.abs(wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)))
 
 
 def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):

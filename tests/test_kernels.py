@@ -114,6 +114,28 @@ def test_encirclement_kernels_equal_the_reference_to_the_bit():
         assert same(encircle.wrap(angles), ref.wrap(angles))
 
 
+def test_assignment_equals_scipys_ties_included():
+    """Our Hungarian is scipy's linear_sum_assignment transcribed: the same assignment on every generated start
+    (many exact ties: a sum of absolute angle differences) and on random matrices, tie-heavy ones too."""
+    for kind in ("static", "moving"):
+        for seed in range(150):
+            for n in (3, 5, 8):
+                sc = generate(kind, 10, n, seed)
+                pos, target = np.array(sc.agents), np.array(sc.target.position)
+                assert same(encircle.assign_slots(pos, target), ref.assign_slots(pos, target))
+    rng = np.random.default_rng(5)
+    for trial in range(1500):
+        n = int(rng.integers(1, 21))
+        if trial % 2:
+            cost = rng.integers(0, 4, (n, n)) + rng.choice([0.0, 0.1, 0.3], (n, n))  # ties everywhere
+        else:
+            cost = np.abs(rng.normal(size=(n, n))) * rng.choice([1e-3, 1.0, 1e3])
+        assert same(encircle._assignment(cost), ref.assignment(cost))
+    assert same(encircle.assign_slots(np.zeros((0, 2)), np.zeros(2)), np.zeros(0, dtype=np.int64))
+    with pytest.raises(ValueError, match="invalid numeric"):
+        encircle.assign_slots(np.array([[np.nan, 0.0], [1.0, 1.0]]), np.zeros(2))
+
+
 def test_obstacle_motion_equals_the_reference_to_the_bit():
     rng = np.random.default_rng(3)
     flips = 0
