@@ -161,6 +161,13 @@ class Forecast:
         w, phi = self.world, self.phi_d[row]
         return w.target_position + t * w.target_velocity + w.ring.radius * np.array([np.cos(phi), np.sin(phi)])
 
+    def settled(self) -> np.ndarray:
+        """Per agent row: within `final_approach` of its slot, where an agent encircles and never plans."""
+        w, p = self.world, self.params
+        slots = w.target_position + w.ring.radius * np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
+        gaps = w.agent_states[:, 0:2] - slots
+        return np.hypot(gaps[:, 0], gaps[:, 1]) < p.final_approach
+
     def layer_cells(self, row: int) -> np.ndarray:
         """Agent row's predicted encirclement path as grid cells at the planner layers."""
         return self.grid.cell_of(self.predicted(self.params.layers)[:, row])
@@ -176,7 +183,9 @@ class Forecast:
         """Algorithm 3, step 5: would the encirclement law bring this agent within the beta range of an
         obstacle, a wall or another agent (all following the same law) within `window` seconds? Of two agents
         predicted to meet, only the later in priority order (larger id) plans: it routes around the other's
-        claimed path while the other keeps encircling."""
+        claimed path while the other keeps encircling; but an agent settled on its slot never plans, so one that
+        would meet it plans whatever the ids (else the two press against each other, the layer keeping them
+        apart, until the time runs out)."""
         w, p = self.world, self.params
         layers = int(round(window / p.dt_plan)) + 1
         pred = self.predicted(layers)
@@ -184,7 +193,8 @@ class Forecast:
         gaps = surface_distances(own, self.obstacle_track(layers), w.obstacle_radii, w.arena)
         if np.any(gaps < w.agent_radii[row] + p.predict_gap):
             return True
-        others = w.agent_ids < w.agent_ids[row]
+        others = (w.agent_ids < w.agent_ids[row]) | self.settled()
+        others[row] = False
         d = np.linalg.norm(pred[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
         return bool(np.any(d < w.agent_radii[row] + p.predict_gap))
 
@@ -267,8 +277,7 @@ class Hunter:
             return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), limit_one(u_beta, state, p.drone), fc, row, None, near)
         boost = u_beta if active else None
         window = p.exit_window if self._planning else p.window
-        near_slot = float(np.hypot(*(state[0:2] - fc.slot(row)))) < p.final_approach
-        self._planning = planning and not near_slot and fc.interacts(row, window)
+        self._planning = planning and not fc.settled()[row] and fc.interacts(row, window)
         if self._planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
         u = encirclement_inputs(world.agent_states, world.target_state, fc.phi_d, world.ring.radius, fc.law)[row]

@@ -25,6 +25,13 @@ def test_collision_free_capture_on_fixed_seeds(kind, m, seed):
     assert s["collisions"] == 0 and s["min_obstacle_clearance"] > 0 and s["min_agent_clearance"] > 0
 
 
+def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it():
+    # static-50 seed 3011: agent 2's way to its slot passes agent 3's; agent 3, settled, never plans, and the
+    # smaller id used to wait for the larger to plan: pressed against it for 20 s, not captured in 30 s
+    s = run("static", 50, 3011)
+    assert s["captured"] and s["collisions"] == 0, s
+
+
 def test_simultaneity_cost_brings_the_agents_in_together():
     # the paper's Figs. 1-2: target (3, 2), r_d = 1 m, one agent far behind
     with_ks = run(f"{EXAMPLES}/fig1.toml")
