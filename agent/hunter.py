@@ -58,6 +58,7 @@ class Forecast:
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
     _safety: SafetyScene | None = field(default=None, repr=False)
     _track: np.ndarray | None = field(default=None, repr=False)
+    _settled: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
     def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
@@ -156,17 +157,24 @@ class Forecast:
         ix, iy = self.grid.cell_of(goal)
         return int(ix), int(iy)
 
+    def slots(self, t: float = 0.0) -> np.ndarray:
+        """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity."""
+        w = self.world
+        ring = np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
+        return w.target_position + t * w.target_velocity + w.ring.radius * ring
+
     def slot(self, row: int, t: float = 0.0) -> np.ndarray:
-        """The agent's place on the ring at time t, the target predicted at constant velocity."""
-        w, phi = self.world, self.phi_d[row]
-        return w.target_position + t * w.target_velocity + w.ring.radius * np.array([np.cos(phi), np.sin(phi)])
+        """The agent's place on the ring at time t."""
+        return self.slots(t)[row]
 
     def settled(self) -> np.ndarray:
-        """Per agent row: within `final_approach` of its slot, where an agent encircles and never plans."""
-        w, p = self.world, self.params
-        slots = w.target_position + w.ring.radius * np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
-        gaps = w.agent_states[:, 0:2] - slots
-        return np.hypot(gaps[:, 0], gaps[:, 1]) < p.final_approach
+        """Per agent row: within `final_approach` of its slot, where an agent encircles and never plans (computed
+        once per world state: every agent's `prepare` and `interacts` ask)."""
+        if self._settled is None:
+            gaps = self.world.agent_states[:, 0:2] - self.slots()
+            self._settled = np.hypot(gaps[:, 0], gaps[:, 1]) < self.params.final_approach
+            self._settled.setflags(write=False)
+        return self._settled
 
     def layer_cells(self, row: int) -> np.ndarray:
         """Agent row's predicted encirclement path as grid cells at the planner layers."""
