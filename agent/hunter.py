@@ -55,6 +55,7 @@ class Forecast:
     _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
     _pred_state: np.ndarray | None = field(default=None, repr=False)
     _cost: np.ndarray | None = field(default=None, repr=False)
+    _rescue: np.ndarray | None = field(default=None, repr=False)
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
     _safety: SafetyScene | None = field(default=None, repr=False)
     _track: np.ndarray | None = field(default=None, repr=False)
@@ -123,21 +124,32 @@ class Forecast:
     def grid(self) -> costgrid.Grid:
         return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
 
-    def cell_costs(self) -> np.ndarray:
+    def cell_costs(self, rescue: bool = False) -> np.ndarray:
         """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
         within `plan_margin` of that, 0 elsewhere - computed on first use, once per world state. Obstacles are
         grown by what the grid cannot see: a path between cell centres passes up to half a cell diagonal from
-        the nearest centre, and an obstacle moves |v| dt_plan / 2 either side of a layer's instant."""
+        the nearest centre, and an obstacle moves |v| dt_plan / 2 either side of a layer's instant.
+
+        `rescue`: the same grid with the blocked cells at `rescue_margin` instead of `hard_margin`, for an agent
+        that has no way to its goal in the first (a gap the grid closes that the agent fits through: the
+        safety layer, not the grid, keeps its clearance)."""
+        if rescue:
+            if self._rescue is None:
+                self._rescue = self._costs(self.params.rescue_margin)
+            return self._rescue
         if self._cost is None:
-            p, w = self.params, self.world
-            radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
-            centers = self.obstacle_track(p.layers)
-            radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
-            pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
-            hard = costgrid.occupancy(self.grid, centers, radii, pad + p.hard_margin)
-            soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
-            self._cost = costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
+            self._cost = self._costs(self.params.hard_margin)
         return self._cost
+
+    def _costs(self, hard_margin: float) -> np.ndarray:
+        p, w = self.params, self.world
+        radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
+        centers = self.obstacle_track(p.layers)
+        radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
+        pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
+        hard = costgrid.occupancy(self.grid, centers, radii, pad + hard_margin)
+        soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
+        return costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
 
     def grid_graph(self) -> costgrid.GridGraph | None:
         """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""
@@ -339,6 +351,12 @@ class Hunter:
             claims = derived_claims(world.tick, turn.priorities, fc.agent_cells) + list(turn.claims)
             reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
             cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity, fc.grid_graph())
+            if cells is None or planner.blocked_steps(cost, cells):
+                # no way but through an obstacle's cells: try the gaps the grid closes that the agent fits
+                rescue = fc.cell_costs(rescue=True)
+                other = planner.plan(rescue, reserved, start, goal, p.j_t, p.j_s, p.connectivity)
+                if other is not None and (cells is None or not planner.blocked_steps(rescue, other)):
+                    cells = other
             if cells is None:
                 return None
             if table.claim(world.tick, self.agent_id, intent.priority, cells):

@@ -34,6 +34,7 @@ class Params:
     dt_plan: float = 0.2  # s, planner layer spacing (paper: 0.2 s)
     cell: float = 0.25  # m, planner grid resolution
     hard_margin: float = 0.05  # m, beyond the agent radius: cells closer to an obstacle are blocked in the grid
+    rescue_margin: float = 0.0  # m: where no path exists with hard_margin, the grid is tried again with this
     cover_grid: bool = False  # obstacles also grown by half a cell diagonal in the grid (closes narrow gaps: docs/gains.md)
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band

@@ -177,6 +177,12 @@ def _extract(j, sx, sy, moves, costs, gx, gy, has_goal):
     return path
 
 
+def blocked_steps(cost: np.ndarray, cells: np.ndarray) -> bool:
+    """True if a path enters a BLOCKED cell after its start (it found no way around an obstacle's cells)."""
+    layers = np.arange(1, len(cells))
+    return bool(np.any(cost[layers, cells[1:, 0], cells[1:, 1]] >= BLOCKED))
+
+
 def conflicts(cells: np.ndarray, other: np.ndarray) -> bool:
     """True if two paths share a (layer, cell) slot or swap cells between two consecutive layers."""
     return _conflicts(np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 2),

@@ -32,6 +32,14 @@ def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it()
     assert s["captured"] and s["collisions"] == 0, s
 
 
+def test_agents_cut_off_by_a_gap_the_grid_closes_plan_through_it():
+    # static-50 seed 9023: a fence of obstacles round the target whose gaps (~0.6-0.8 m) the grid closes at
+    # hard_margin; every plan found no way but through an obstacle's cells and the agents hovered for 30 s
+    s = run("static", 50, 9023)
+    assert s["captured"] and s["collisions"] == 0, s
+    assert s["min_obstacle_clearance"] >= 0.049
+
+
 def test_simultaneity_cost_brings_the_agents_in_together():
     # the paper's Figs. 1-2: target (3, 2), r_d = 1 m, one agent far behind
     with_ks = run(f"{EXAMPLES}/fig1.toml")

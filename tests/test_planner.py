@@ -53,3 +53,11 @@ def test_conflicts_detects_slots_and_swaps():
     assert planner.conflicts(a, np.array([[5, 5], [1, 0]]))
     assert planner.conflicts(a, np.array([[1, 0], [0, 0]]))
     assert not planner.conflicts(a, np.array([[0, 1], [1, 1]]))
+
+
+def test_a_path_through_an_obstacle_cell_is_flagged():
+    cost = np.zeros((4, 5, 5))
+    cost[2, 1, 1] = cg.BLOCKED
+    assert planner.blocked_steps(cost, np.array([[1, 1], [1, 2], [1, 1], [1, 0]]))
+    cost[0, 1, 1], cost[2, 1, 1] = cg.BLOCKED, 0.0  # the start cell never counts: the agent is there
+    assert not planner.blocked_steps(cost, np.array([[1, 1], [1, 2], [1, 1], [1, 0]]))
