@@ -123,9 +123,10 @@ def extract(
     """Forward search of eq. 29: at each layer the action attaining the minimum of eq. 28. Waiting now and
     moving later often cost the same; such ties go to the action whose cell is nearer the goal by the
     wavefront (J at t_f), so the agent makes progress now instead of putting it off beyond the receding
-    window; then to the cell nearer the goal in a straight line (of the many equal staircases, the one that
-    hugs the straight line, the same one every tick); then by action order (stay, +x, -x, +y, -y). A path
-    stops at a dead end by staying."""
+    window (a cell the wavefront cannot rank, reserved or cut off at t_f, stays in the tie, else an agent
+    whose way passes a settled neighbour's cells waits for ever); then to the cell nearer the goal in a
+    straight line (of the many equal staircases, the one that hugs the straight line, the same one every
+    tick); then by action order (stay, +x, -x, +y, -y). A path stops at a dead end by staying."""
     gx, gy = (-1, -1) if goal is None else (int(goal[0]), int(goal[1]))
     path = _extract(np.ascontiguousarray(j, dtype=np.float64), int(start[0]), int(start[1]), actions(connectivity),
                     action_costs(connectivity, j_t, j_s), gx, gy, goal is not None)
@@ -156,13 +157,14 @@ def _extract(j, sx, sy, moves, costs, gx, gy, has_goal):
             if vals[a] <= best + 1e-9:
                 tied[count] = a
                 count += 1
-        if count > 1:  # nearer the goal by J at t_f
+        if count > 1:  # nearer the goal by J at t_f; a cell it cannot rank (cut off or reserved at t_f) stays tied
             near = np.inf
             for k in range(count):
                 near = min(near, j[layers - 1, path[n - 1, 0] + moves[tied[k], 0], path[n - 1, 1] + moves[tied[k], 1]])
             kept = 0
             for k in range(count):
-                if j[layers - 1, path[n - 1, 0] + moves[tied[k], 0], path[n - 1, 1] + moves[tied[k], 1]] <= near + 1e-9:
+                togo = j[layers - 1, path[n - 1, 0] + moves[tied[k], 0], path[n - 1, 1] + moves[tied[k], 1]]
+                if togo <= near + 1e-9 or not np.isfinite(togo):
                     tied[kept] = tied[k]
                     kept += 1
             count = kept

@@ -207,7 +207,7 @@ def extract(j, start, j_t, j_s, goal=None, connectivity=4):
         tied = np.flatnonzero(vals <= best_val + 1e-9)
         if len(tied) > 1:
             togo = padded[-1, cand[tied, 0] + 1, cand[tied, 1] + 1]
-            tied = tied[togo <= togo.min() + 1e-9]
+            tied = tied[(togo <= togo.min() + 1e-9) | ~np.isfinite(togo)]
         if goal is not None and len(tied) > 1:
             line = np.hypot(cand[tied, 0] - goal[0], cand[tied, 1] - goal[1])
             tied = tied[[int(np.argmin(line))]]

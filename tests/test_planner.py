@@ -55,6 +55,19 @@ def test_conflicts_detects_slots_and_swaps():
     assert not planner.conflicts(a, np.array([[0, 1], [1, 1]]))
 
 
+def test_a_path_past_cells_reserved_only_at_t_f_moves_now_instead_of_waiting():
+    # a settled neighbour's cells at t_f lie across the straight way: going now and waiting at the goal costs
+    # what waiting now and going later costs; the tie must go to progress, else the wait is redone every tick
+    layers, shape = 8, (10, 10)
+    cost = np.zeros((layers, *shape))
+    reserved = np.zeros((layers, *shape), dtype=bool)
+    reserved[-1, 3:6, 1:4] = True
+    for conn in (4, 8):
+        path = planner.plan(cost, reserved, np.array([2, 2]), (6, 2), connectivity=conn)
+        assert path[1].tolist() == [3, 2], (conn, path.tolist())
+        assert path[4].tolist() == [6, 2]
+
+
 def test_a_path_through_an_obstacle_cell_is_flagged():
     cost = np.zeros((4, 5, 5))
     cost[2, 1, 1] = cg.BLOCKED
