@@ -300,8 +300,7 @@ class Hunter:
         self._planning = planning and not fc.settled()[row] and fc.interacts(row, window)
         if self._planning:
             return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
-        u = encirclement_inputs(world.agent_states, world.target_state, fc.phi_d, world.ring.radius, fc.law)[row]
-        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), u, fc, row, boost, near)
+        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), self._encircle(world, fc, row), fc, row, boost, near)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
         """Steps 11-16 for this agent: a planner plans in its turn and tracks its path; then the beta term, the
@@ -311,8 +310,8 @@ class Hunter:
         path = None
         if mode == "plan":
             path = self._plan(world, intent, table)
-            if path is None:  # walled in for now: brake and hold position; beta and the safety layer still guard
-                mode, u = "hover", self.hold(state)
+            if path is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
+                mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
             else:
                 ref, jerk = spline_reference(path, p.dt_plan, 0.0)
                 u = limit_one(tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha), state, p.drone)
@@ -330,12 +329,10 @@ class Hunter:
         return Action(setpoint, float(fc.phi_d[intent.row]) if fc is not None else 0.0,
                       np.zeros((0, 2)) if path is None else path)
 
-    def hold(self, state: np.ndarray) -> np.ndarray:
-        """Brake to a stop where the agent is: the tracking law with a still reference at its position."""
-        p = self.params
-        ref = np.concatenate([state[0:2], np.zeros(4)])
-        u = tracking_input(state, ref, np.zeros(2), tracking_gain(p.tracking, p.dt, p.alpha), p.alpha)
-        return limit_one(u, state, p.drone)
+    @staticmethod
+    def _encircle(world: WorldState, fc: Forecast, row: int) -> np.ndarray:
+        """The joint encirclement law's input for agent row."""
+        return encirclement_inputs(world.agent_states, world.target_state, fc.phi_d, world.ring.radius, fc.law)[row]
 
     def _plan(self, world: WorldState, intent: Intent, table: SlotTable) -> np.ndarray | None:
         """Algorithm 2, this agent's share: its path's waypoints (L, 2), booked in the table; None if there is

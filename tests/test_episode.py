@@ -32,10 +32,13 @@ def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it()
     assert s["captured"] and s["collisions"] == 0, s
 
 
-def test_agents_cut_off_by_a_gap_the_grid_closes_plan_through_it():
+@pytest.mark.parametrize("seed", [9023, 9083])
+def test_agents_cut_off_by_a_gap_the_grid_closes_get_through_it(seed):
     # static-50 seed 9023: a fence of obstacles round the target whose gaps (~0.6-0.8 m) the grid closes at
-    # hard_margin; every plan found no way but through an obstacle's cells and the agents hovered for 30 s
-    s = run("static", 50, 9023)
+    # hard_margin; every plan found no way but through an obstacle's cells and the agents hovered for 30 s.
+    # Seed 9083: two agents whose grid has no way out even at rescue_margin braked in place for 30 s; now
+    # they encircle (beta and the safety layer guarding) and slide through the gap the grid cannot see
+    s = run("static", 50, seed)
     assert s["captured"] and s["collisions"] == 0, s
     assert s["min_obstacle_clearance"] >= 0.049
 
