@@ -25,3 +25,16 @@ def matmul(a, b):
     if a.shape[0] == 1:
         return np.dot(a[0], b).reshape((1, b.shape[1]))
     return np.dot(a, b)
+
+
+@inline
+def matvec(a, x):
+    """a @ x for a 2-D a and a vector x, with numpy's bits: numpy's matmul takes a single row's dot product by
+    its own loop (a sum from 0, in order) and more rows to BLAS's gemv (which fuses multiply-adds), here by
+    the same call."""
+    if a.shape[0] == 1:
+        s = 0.0
+        for k in range(a.shape[1]):
+            s += a[0, k] * x[k]
+        return np.full(1, s)
+    return np.dot(np.ascontiguousarray(a), np.ascontiguousarray(x))

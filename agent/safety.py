@@ -31,6 +31,7 @@ import numpy as np
 import quadprog
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
+from agent.kernels import inline, jit, matvec
 
 POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
 SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit
@@ -169,56 +170,86 @@ class Constraints:
         return float(np.max(self.scale * (self.asked - self.a @ u), initial=0.0))
 
 
-def _outside(points: np.ndarray, others: np.ndarray, need: np.ndarray, m: np.ndarray, u_brake: np.ndarray,
-             share: float, reach: float) -> Constraints:
-    """Keep `points` (K, S, 2) = B_s at least `need` (K, 1) from `others` (K, S, 2) with the tangent half-plane
-    at B_s, this agent taking `share` of it: n . u >= n . u_b + share (need - |B_s - other|) / m_s. Only rows
-    some input could violate are kept; a row already violated when braking asks only to get no closer."""
-    d = points - others
-    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
-    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
-    keep = deficit > -m[None, :] * reach
-    if not keep.any():
-        return Constraints.empty()
-    n = d[keep] / dist[keep][:, None]
-    rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
-    return Constraints(n, np.minimum(rhs, n @ u_brake))
-
-
 def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
-    """Walls, static obstacles and the other agents, for agent `row`."""
+    """Walls, static obstacles and the other agents, for agent `row`: every sample of the braking trajectory
+    outside each of them, by the tangent half-plane at it, n . u >= n . u_b + share (need - |B_s - other|) / m_s
+    (this agent taking `pair_share` of what a pair of agents needs); then the speed envelope; then the walls,
+    exactly linear. Only rows some admissible input could violate are kept; a row already violated when braking
+    asks only to get no closer (its b is at most n . u_b)."""
     p, d = scene.params, scene.drone
-    base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
-    reach = d.a_max + float(np.hypot(*ub))  # the most any admissible input differs from braking
-    out = []
-    if len(scene.static_radii):
-        centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
-        need = (scene.static_radii + r + p.safety_gap)[:, None]
-        out.append(_outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach))
-    others = np.arange(len(scene.radii)) != row
-    if others.any():
-        theirs = scene.base[others]
-        need = (scene.radii[others] + r + p.safety_gap)[:, None]
-        out.append(_outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach))
-    normals, inner = input_polygon()  # the speed envelope: braking never needs more than the attitude limit
-    speed_room = SPEED_CAP * inner - normals @ scene.v_next[row]
-    binds = speed_room < scene.g_v * d.a_max
-    if binds.any():  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP (and never asking more than braking)
-        rows = -normals[binds]
-        rhs = -speed_room[binds] / scene.g_v
-        out.append(Constraints(rows, np.minimum(rhs, rows @ ub)))
-    w, h = scene.arena
-    lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
-    for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
-        for sign, bound in ((1.0, lo), (-1.0, hi[axis])):
-            deficit = sign * (bound - base[:, axis])
-            keep = deficit > -m * reach
-            if keep.any():
-                n = np.zeros((int(keep.sum()), 2))
-                n[:, axis] = sign
-                rhs = sign * ub[axis] + deficit[keep] / m[keep]
-                out.append(Constraints(n, np.minimum(rhs, sign * ub[axis])))
-    return Constraints.joined(out)
+    normals, inner = input_polygon()
+    a, b = _hard_rows(scene.base, scene.m, scene.u_brake, scene.radii, row, scene.static_centers, scene.static_radii,
+                      scene.v_next, float(scene.g_v), normals, inner, d.a_max, p.safety_gap, p.pair_share, SPEED_CAP,
+                      float(scene.arena[0]), float(scene.arena[1]))
+    return Constraints(a, b)
+
+
+@jit
+def _hard_rows(base, m, u_brake, radii, row, static_centers, static_radii, v_next, g_v, normals, inner, a_max, gap,
+               share, cap, width, height):
+    samples = m.shape[0]
+    own, ub, r = base[row], u_brake[row], radii[row]
+    reach = a_max + np.hypot(ub[0], ub[1])  # the most any admissible input differs from braking
+    size = (static_radii.shape[0] + radii.shape[0] + 3) * samples + normals.shape[0]
+    a, b = np.empty((size, 2)), np.empty(size)
+    k = 0
+    for j in range(static_radii.shape[0]):  # static obstacles, then the other agents: circles, sample by sample
+        need = static_radii[j] + r + gap
+        for s in range(samples):
+            kept, a[k, 0], a[k, 1], b[k] = _outside(own[s, 0] - static_centers[j, 0], own[s, 1] - static_centers[j, 1], need, 1.0, m[s], reach)
+            k += kept
+    _toward(a, b, 0, k, ub)
+    first = k
+    for j in range(radii.shape[0]):
+        if j != row:
+            need = radii[j] + r + gap
+            for s in range(samples):
+                kept, a[k, 0], a[k, 1], b[k] = _outside(own[s, 0] - base[j, s, 0], own[s, 1] - base[j, s, 1], need, share, m[s], reach)
+                k += kept
+    _toward(a, b, first, k, ub)
+    room = cap * inner - matvec(normals, v_next[row])  # the speed envelope: braking never needs more than a_max
+    first = k
+    for i in range(normals.shape[0]):
+        if room[i] < g_v * a_max:  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP
+            a[k, 0], a[k, 1], b[k] = -normals[i, 0], -normals[i, 1], -room[i] / g_v
+            k += 1
+    if k > first:
+        toward = matvec(a[first:k], ub)
+        for i in range(first, k):
+            b[i] = min(b[i], toward[i - first])
+    for axis in range(2):  # walls: x >= lo, x <= w - lo (and y)
+        for sign in (1.0, -1.0):
+            bound = r + gap if sign > 0 else (width if axis == 0 else height) - r - gap
+            for s in range(samples):
+                deficit = sign * (bound - own[s, axis])
+                if deficit > -m[s] * reach:
+                    a[k, axis], a[k, 1 - axis] = sign, 0.0
+                    b[k] = min(sign * ub[axis] + deficit / m[s], sign * ub[axis])
+                    k += 1
+    return a[:k].copy(), b[:k].copy()
+
+
+@inline
+def _outside(dx, dy, need, share, m, reach):
+    """One sample's row for one circle: (kept, the unit normal, the deficit per unit input, which `_toward`
+    completes), kept if some input could violate it. Scalars only: an array passed per sample costs its
+    reference counting."""
+    if share > 0.0:  # far beyond reach (the test below, with a margin for its rounding): no hypot needed
+        far = 1.001 * (need + m * reach / share) + 1e-9
+        if dx * dx + dy * dy > far * far:
+            return False, 0.0, 0.0, 0.0
+    dist = max(np.hypot(dx, dy), 1e-9)
+    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
+    return deficit > -m * reach, dx / dist, dy / dist, deficit / m
+
+
+@inline
+def _toward(a, b, first, k, ub):
+    """b = min(n . u_b + b, n . u_b) for rows first..k-1 (n . u_b as numpy's matmul takes it, in one call)."""
+    if k > first:
+        toward = matvec(a[first:k], ub)
+        for i in range(first, k):
+            b[i] = min(toward[i - first] + b[i], toward[i - first])
 
 
 def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:

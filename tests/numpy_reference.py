@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import dijkstra
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import SPEED_CAP, TOLERANCE, Constraints, SafetyScene, _outside, input_polygon
+from agent.safety import SPEED_CAP, TOLERANCE, Constraints, SafetyScene, input_polygon
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -349,6 +349,18 @@ def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps):
 
 def _joined(x, y):
     return Constraints(np.vstack([x.a, y.a]), np.concatenate([x.b, y.b]))
+
+
+def _outside(points, others, need, m, u_brake, share, reach):
+    d = points - others
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
+    keep = deficit > -m[None, :] * reach
+    if not keep.any():
+        return Constraints.empty()
+    n = d[keep] / dist[keep][:, None]
+    rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
+    return Constraints(n, np.minimum(rhs, n @ u_brake))
 
 
 def hard_constraints(scene: SafetyScene, row: int) -> Constraints:

@@ -174,6 +174,32 @@ def test_the_spline_equals_scipys():
         tracking.spline_reference(np.zeros((1, 2)), 0.2, 0.0)
 
 
+def random_scenes(rng, count):
+    """Safety scenes of 1-7 agents among 0-40 obstacles (about half moving) in a 15 m arena, crowded enough that
+    most rows of every kind are kept: agents near walls, obstacles and each other, some overlapping, at speed."""
+    for trial in range(count):
+        n, m = int(rng.integers(1, 8)), int(rng.integers(0, 41))
+        states = np.zeros((n, 6))
+        states[:, 0:2] = rng.uniform(-0.1, 15.1, (n, 2)) if trial % 3 else rng.uniform(6, 9, (n, 2))
+        states[:, 2:4] = rng.normal(size=(n, 2)) * (0.3, 1.5)[trial % 2]
+        states[:, 4:6] = rng.normal(size=(n, 2)) * 2
+        centers = rng.uniform(0, 15, (m, 2)) if trial % 3 else rng.uniform(5, 10, (m, 2))
+        velocities = rng.normal(size=(m, 2)) * 0.4 * (rng.random((m, 1)) < 0.5)
+        yield safety.SafetyScene(states, rng.uniform(0.1, 0.3, n), centers, velocities, rng.uniform(0.2, 1.0, m),
+                                 (15.0, 15.0), Params().safety, Params().drone)
+
+
+def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
+    rng = np.random.default_rng(7)
+    kept = 0
+    for scene in random_scenes(rng, 150):
+        for row in range(len(scene.radii)):
+            got, want = safety.hard_constraints(scene, row), ref.hard_constraints(scene, row)
+            assert same(got.a, want.a) and same(got.b, want.b)
+            kept += len(got.b)
+    assert kept > 5000
+
+
 REFERENCE = {  # where the hot path looks each function up, and the reference to swap in
     (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
