@@ -266,48 +266,64 @@ def _cell_costs(blocked, margin, has_margin, j_margin, j_blocked):
 
 
 def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4,
-             reserved: np.ndarray | None = None) -> np.ndarray:
+             reserved: np.ndarray | None = None, start: np.ndarray | None = None) -> np.ndarray:
     """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
     J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny).
 
     `reserved` (L, nx, ny), for one agent's plan: cells booked by better-ranked agents are infinite, and
-    layer 0 costs nothing (the agent is where it is)."""
+    layer 0 costs nothing (the agent is where it is). `start` (a cell), for the forward search from it: only
+    the cells it can reach by layer n (n cells along each axis) are computed, the same numbers, and the others
+    are left infinite: a tenth of the work with the default 16 layers."""
     mine = reserved is not None
+    sx, sy = (-1, -1) if start is None else (int(start[0]), int(start[1]))
     return _backward(_floats(j_final), _floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
-                     float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8)
+                     float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8, sx, sy)
 
 
 @jit
-def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal):
+def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal, sx, sy):
     layers, nx, ny = cost.shape
-    j = np.empty(cost.shape)
+    cone = sx >= 0
+    j = np.full(cost.shape, np.inf) if cone else np.empty(cost.shape)
     nxt = np.full((nx + 2, ny + 2), np.inf)  # layer n + 1 with a border of inf: off-grid moves cost inf
     own = np.empty((nx, ny))  # one agent's plan: layer n's costs with the reservations
     for n in range(layers - 1, -1, -1):
+        x0, x1, y0, y1 = _box(cone, sx, sy, n, nx, ny)
         here = cost[n]
         if mine:
-            for x in range(nx):
-                for y in range(ny):
+            for x in range(x0, x1):
+                for y in range(y0, y1):
                     own[x, y] = 0.0 if n == 0 else (np.inf if reserved[n, x, y] else here[x, y])
             here = own
         if n == layers - 1:
-            j[n] = j_final + here
+            for x in range(x0, x1):
+                for y in range(y0, y1):
+                    j[n, x, y] = j_final[x, y] + here[x, y]
             continue
-        nxt[1:-1, 1:-1] = j[n + 1]
+        b0, b1, c0, c1 = _box(cone, sx, sy, n + 1, nx, ny)  # every neighbour of layer n's cells
+        nxt[b0 + 1 : b1 + 1, c0 + 1 : c1 + 1] = j[n + 1, b0:b1, c0:c1]
         # the cheapest neighbour, then its step cost: min(a + c, b + c) = min(a, b) + c in floating point too
         if diagonal:
-            for x in range(1, nx + 1):
-                for y in range(1, ny + 1):
+            for x in range(x0 + 1, x1 + 1):
+                for y in range(y0 + 1, y1 + 1):
                     axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
                     diag = _min(_min(nxt[x - 1, y - 1], nxt[x - 1, y + 1]), _min(nxt[x + 1, y - 1], nxt[x + 1, y + 1]))
                     best = _min(_min(nxt[x, y] + j_stay, axis + j_axis), diag + j_diag)
                     j[n, x - 1, y - 1] = best + here[x - 1, y - 1]
         else:
-            for x in range(1, nx + 1):
-                for y in range(1, ny + 1):
+            for x in range(x0 + 1, x1 + 1):
+                for y in range(y0 + 1, y1 + 1):
                     axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
                     j[n, x - 1, y - 1] = _min(nxt[x, y] + j_stay, axis + j_axis) + here[x - 1, y - 1]
     return j
+
+
+@inline
+def _box(cone, sx, sy, n, nx, ny):
+    """The cells (x0..x1-1, y0..y1-1) computed in layer n: within n of the start, or all."""
+    if cone:
+        return max(sx - n, 0), min(sx + n + 1, nx), max(sy - n, 0), min(sy + n + 1, ny)
+    return 0, nx, 0, ny
 
 
 @inline

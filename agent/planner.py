@@ -107,7 +107,7 @@ def plan(
         if not np.isfinite(through[free]).any():
             through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
-    j = backward(j_final, cost, j_t, j_s, connectivity, reserved)
+    j = backward(j_final, cost, j_t, j_s, connectivity, reserved, start)  # only what the forward search reads
     return extract(j, start, j_t, j_s, goal, connectivity)
 
 

@@ -64,6 +64,10 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
             j = cg.backward(j_final, cost, j_t, j_s, conn)
             assert same(j, ref.backward(j_final, cost, j_t, j_s, conn))
             start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
+            cone = cg.backward(j_final, cost, j_t, j_s, conn, None, start)  # the cells the forward search reads
+            reach = np.max(np.abs(np.indices((60, 60)) - start[:, None, None]), axis=0) <= np.arange(16)[:, None, None]
+            assert same(cone[reach], j[reach]) and np.all(cone[~reach] == np.inf)
+            assert same(planner.extract(cone, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, None, conn), ref.extract(j, start, j_t, j_s, None, conn))
 
