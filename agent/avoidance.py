@@ -9,9 +9,12 @@ is used: alignment is unnecessary and target seeking is the encirclement's job.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from agent.kernels import floats, jit
 
 
 
@@ -60,35 +63,6 @@ def phi_beta(z: np.ndarray, d_beta: float, h: float) -> np.ndarray:
     return bump(z / d_beta, h) * (x / np.sqrt(1.0 + x * x) - 1.0)
 
 
-def virtual_agents(
-    q: np.ndarray,
-    p: np.ndarray,
-    centers: np.ndarray,
-    radii: np.ndarray,
-    velocities: np.ndarray,
-    arena: tuple[float, float],
-) -> tuple[np.ndarray, np.ndarray]:
-    """(q_hat, p_hat) for one agent at (q, p): one per circle (obstacles and other agents, moving at
-    `velocities`), then four for the walls x = 0, x = W, y = 0, y = H.
-
-    Circle k: mu = R_k / |q - y_k|, a_k = (q - y_k) / |q - y_k|, P = I - a a^T;
-    q_hat = mu q + (1 - mu) y_k, p_hat = v_k + mu P (p - v_k) (the obstacle's own motion added).
-    Wall with normal a through y_k: q_hat = P q + (I - P) y_k, p_hat = P p.
-    """
-    d = q[None, :] - centers
-    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
-    a = d / dist[:, None]
-    mu = (radii / dist)[:, None]
-    q_hat_c = centers + radii[:, None] * a
-    rel = p[None, :] - velocities
-    rel_tangent = rel - np.sum(rel * a, axis=1, keepdims=True) * a
-    p_hat_c = velocities + mu * rel_tangent
-    w, h = arena
-    q_hat_w = np.array([[0.0, q[1]], [w, q[1]], [q[0], 0.0], [q[0], h]])
-    p_hat_w = np.array([[0.0, p[1]], [0.0, p[1]], [p[0], 0.0], [p[0], 0.0]])
-    return np.vstack([q_hat_c, q_hat_w]), np.vstack([p_hat_c, p_hat_w])
-
-
 def beta_input(
     q: np.ndarray, p: np.ndarray, near: Surroundings, params: BetaParams = BetaParams(), a_brake: float = 0.0, alpha: float = 0.0,
 ) -> tuple[np.ndarray, bool]:
@@ -100,14 +74,9 @@ def beta_input(
     small enough not to disturb planned paths that pass obstacles is too small to stop a head-on approach at
     full speed; this one is both.
     """
-    q_hat, p_hat = virtual_agents(q, p, near.centers, near.radii, near.velocities, near.arena)
-    z = q_hat - q[None, :]
-    dist = np.hypot(z[:, 0], z[:, 1])
-    d_prime = np.full(len(z), near.radius + params.gap)
-    if a_brake > 0:
-        closing = np.maximum(np.einsum("ij,ij->i", p[None, :] - p_hat, z) / np.maximum(dist, 1e-9), 0.0)
-        d_prime = d_prime + closing / max(alpha, 1e-9) + closing**2 / (2 * a_brake)
-    inside = dist < d_prime
+    z, p_hat, d_prime, inside = _virtual_agents(floats(q), floats(p), floats(near.centers), floats(near.radii),
+                                                floats(near.velocities), float(near.arena[0]), float(near.arena[1]),
+                                                float(near.radius + params.gap), float(a_brake), float(alpha))
     if not inside.any():
         return np.zeros(2), False
     z, p_hat = z[inside], p_hat[inside]
@@ -119,10 +88,62 @@ def beta_input(
     return np.sum(force + damping, axis=0), True
 
 
-def surface_distances(q: np.ndarray, centers: np.ndarray, radii: np.ndarray, arena: tuple[float, float]) -> np.ndarray:
-    """Distances from points q (S, 2) to the surface of each circle (centres (S, K, 2) or (K, 2)) and to each
-    wall: (S, K + 4)."""
-    d = np.linalg.norm(q[..., None, :] - centers, axis=-1) - radii
-    w, h = arena
-    walls = np.stack([q[..., 0], w - q[..., 0], q[..., 1], h - q[..., 1]], axis=-1)
-    return np.concatenate([d, walls], axis=-1)
+@jit
+def _virtual_agents(q, p, centers, radii, velocities, width, height, reach, a_brake, alpha):
+    """For one agent at (q, p): z = q_hat - q and p_hat of every virtual agent, one per circle (obstacles and
+    other agents, moving at `velocities`), then four for the walls x = 0, x = W, y = 0, y = H; the range d'
+    of each (`reach` = own radius + gap, plus the closing speed's stopping distance when a_brake > 0); and
+    whether it is within its range.
+
+    Circle k: mu = R_k / |q - y_k|, a_k = (q - y_k) / |q - y_k|, P = I - a a^T;
+    q_hat = mu q + (1 - mu) y_k, p_hat = v_k + mu P (p - v_k) (the obstacle's own motion added).
+    Wall with normal a through y_k: q_hat = P q + (I - P) y_k, p_hat = P p.
+    """
+    k = radii.shape[0]
+    z, p_hat = np.empty((k + 4, 2)), np.empty((k + 4, 2))
+    for i in range(k):
+        dx, dy = q[0] - centers[i, 0], q[1] - centers[i, 1]
+        dist = max(np.hypot(dx, dy), 1e-9)
+        ax, ay = dx / dist, dy / dist
+        mu = radii[i] / dist
+        rx, ry = p[0] - velocities[i, 0], p[1] - velocities[i, 1]
+        along = rx * ax + ry * ay
+        z[i, 0], z[i, 1] = (centers[i, 0] + radii[i] * ax) - q[0], (centers[i, 1] + radii[i] * ay) - q[1]
+        p_hat[i, 0], p_hat[i, 1] = velocities[i, 0] + mu * (rx - along * ax), velocities[i, 1] + mu * (ry - along * ay)
+    z[k, 0], z[k, 1], p_hat[k, 0], p_hat[k, 1] = 0.0 - q[0], q[1] - q[1], 0.0, p[1]
+    z[k + 1, 0], z[k + 1, 1], p_hat[k + 1, 0], p_hat[k + 1, 1] = width - q[0], q[1] - q[1], 0.0, p[1]
+    z[k + 2, 0], z[k + 2, 1], p_hat[k + 2, 0], p_hat[k + 2, 1] = q[0] - q[0], 0.0 - q[1], p[0], 0.0
+    z[k + 3, 0], z[k + 3, 1], p_hat[k + 3, 0], p_hat[k + 3, 1] = q[0] - q[0], height - q[1], p[0], 0.0
+    d_prime, inside = np.full(k + 4, reach), np.empty(k + 4, dtype=np.bool_)
+    for i in range(k + 4):
+        dist = np.hypot(z[i, 0], z[i, 1])
+        if a_brake > 0:
+            closing = max(((p[0] - p_hat[i, 0]) * z[i, 0] + (p[1] - p_hat[i, 1]) * z[i, 1]) / max(dist, 1e-9), 0.0)
+            d_prime[i] = d_prime[i] + closing / max(alpha, 1e-9) + closing * closing / (2 * a_brake)
+        inside[i] = dist < d_prime[i]
+    return z, p_hat, d_prime, inside
+
+
+def comes_within(points: np.ndarray, centers: np.ndarray, radii: np.ndarray, limit: float,
+                 arena: tuple[float, float] | None = None, which: np.ndarray | None = None) -> bool:
+    """Whether points (S, 2) come closer than `limit` to the surface of a circle (centres (S, K, 2), one row per
+    point; only the circles `which` marks, if given) or, given the arena, to a wall."""
+    walls = arena is not None
+    w, h = (float(arena[0]), float(arena[1])) if walls else (0.0, 0.0)
+    mask = np.ones(len(radii), dtype=bool) if which is None else which
+    return bool(_comes_within(floats(points), floats(centers), floats(radii), mask, float(limit), walls, w, h))
+
+
+@jit
+def _comes_within(points, centers, radii, which, limit, walls, width, height):
+    for s in range(points.shape[0]):
+        x, y = points[s, 0], points[s, 1]
+        for k in range(radii.shape[0]):
+            if which[k]:
+                dx, dy = x - centers[s, k, 0], y - centers[s, k, 1]
+                if math.sqrt(dx * dx + dy * dy) - radii[k] < limit:  # np.linalg.norm's sum of squares
+                    return True
+        if walls and (x < limit or width - x < limit or y < limit or height - y < limit):
+            return True
+    return False
+

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.kernels import inline, jit
+from agent.kernels import floats, inline, jit
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
@@ -70,11 +70,6 @@ class Grid:
         return (np.arange(nx) + 0.5) * self.cell, (np.arange(ny) + 0.5) * self.cell
 
 
-def _floats(a) -> np.ndarray:
-    """A kernel's array argument: C-contiguous float64 (one compiled version, no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
 def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float) -> np.ndarray:
     """Blocked cells (L, nx, ny) for circles at `centers` (L, M, 2) (one row per layer) of `radii` (M,),
     each grown by `inflate`; plus a band of `inflate` along the walls.
@@ -83,7 +78,7 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     circle that stays put is tested in one layer only.
     """
     nx, ny = grid.shape
-    return _occupancy(_floats(centers), _floats(radii), float(inflate), float(grid.cell), float(grid.width),
+    return _occupancy(floats(centers), floats(radii), float(inflate), float(grid.cell), float(grid.width),
                       float(grid.height), nx, ny)
 
 
@@ -276,7 +271,7 @@ def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, conn
     are left infinite: a tenth of the work with the default 16 layers."""
     mine = reserved is not None
     sx, sy = (-1, -1) if start is None else (int(start[0]), int(start[1]))
-    return _backward(_floats(j_final), _floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
+    return _backward(floats(j_final), floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
                      float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8, sx, sy)
 
 

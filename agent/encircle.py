@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.dynamics import Drone, advance, discrete_model
-from agent.kernels import inline, jit, matmul
+from agent.kernels import floats, inline, jit, matmul
 from agent.limits import limit_input_kernel
 from agent.lqr import EncirclementWeights, encirclement_gain, joint_encirclement_gain
 
@@ -143,7 +143,7 @@ def polar_errors(states: np.ndarray, target: np.ndarray, phi_d: np.ndarray, r_d:
     angle error: the tangential velocity and acceleration are still damped. The radial error is never
     clipped: it is what couples the agents through k_s. With arc_sat = inf this is eq. 12 verbatim.
     """
-    return _polar_errors(_floats(states), _floats(target), _floats(phi_d), float(r_d), float(arc_sat))
+    return _polar_errors(floats(states), floats(target), floats(phi_d), float(r_d), float(arc_sat))
 
 
 @jit
@@ -181,7 +181,7 @@ def arc_saturation(k_single: np.ndarray, v_max: float) -> float:
 def polar_inputs(e: np.ndarray, phi: np.ndarray, k_self: np.ndarray, k_other: np.ndarray) -> np.ndarray:
     """World-frame inputs for every agent from the joint gain (eqs. 19, 23), rotated back by eqs. 10-11:
     u'_i = K_self e_i + K_other sum_{j != i} e_j."""
-    return _polar_inputs(_floats(e), _floats(phi), k_self.T, k_other.T)
+    return _polar_inputs(floats(e), floats(phi), k_self.T, k_other.T)
 
 
 @jit
@@ -203,7 +203,7 @@ def encirclement_inputs(states: np.ndarray, target: np.ndarray, phi_d: np.ndarra
     feedforward (the errors are relative, so an agent must also accelerate with the target), then the speed
     and attitude limits."""
     d = law.drone
-    return _encirclement_inputs(_floats(states), _floats(target), _floats(phi_d), float(r_d), law.k_self.T,
+    return _encirclement_inputs(floats(states), floats(target), floats(phi_d), float(r_d), law.k_self.T,
                                 law.k_other.T, law.arc_sat, d.v_max, d.a_max)
 
 
@@ -222,7 +222,7 @@ def predict_encirclement(
     (N, 6), from which a longer prediction continues."""
     d = law.drone
     fx, fu = discrete_model(d.dt, d.alpha)
-    return _predict(_floats(states), _floats(target_p), _floats(target_v), _floats(phi_d), float(r_d), law.k_self.T,
+    return _predict(floats(states), floats(target_p), floats(target_v), floats(phi_d), float(r_d), law.k_self.T,
                     law.k_other.T, law.arc_sat, d.v_max, d.a_max, fx.T, fu.T, d.dt, int(steps))
 
 
@@ -239,6 +239,3 @@ def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sa
         out[k + 1] = x[:, 0:2]
     return out, x
 
-
-def _floats(a) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import costgrid, formation, planner
-from agent.avoidance import Surroundings, beta_input, surface_distances
+from agent.avoidance import Surroundings, beta_input, comes_within
 from agent.dynamics import acceleration_to_setpoint, obstacle_tracks
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_one
@@ -210,13 +210,12 @@ class Forecast:
         layers = int(round(window / p.dt_plan)) + 1
         pred = self.predicted(layers)
         own = pred[:, row]
-        gaps = surface_distances(own, self.obstacle_track(layers), w.obstacle_radii, w.arena)
-        if np.any(gaps < w.agent_radii[row] + p.predict_gap):
+        limit = w.agent_radii[row] + p.predict_gap
+        if comes_within(own, self.obstacle_track(layers), w.obstacle_radii, limit, w.arena):
             return True
         others = (w.agent_ids < w.agent_ids[row]) | self.settled()
         others[row] = False
-        d = np.linalg.norm(pred[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
-        return bool(np.any(d < w.agent_radii[row] + p.predict_gap))
+        return comes_within(own, pred, w.agent_radii, limit, None, others)
 
 
 class ForecastCache:

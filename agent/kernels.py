@@ -17,6 +17,11 @@ jit = numba.njit(cache=True, error_model="numpy")
 inline = numba.njit(inline="always", error_model="numpy")  # a helper of kernels, compiled into each caller
 
 
+def floats(a) -> np.ndarray:
+    """A kernel's array argument: C-contiguous float64 (one compiled version, no copy when it already is)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 @jit
 def matmul(a, b):
     """a @ b for 2-D arrays, by the BLAS call numpy's matmul makes, so with numpy's bits: a matrix-vector

@@ -16,6 +16,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad, sigma_norm
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
@@ -426,3 +427,64 @@ def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_b
 
 def _close(u, v):
     return np.allclose(u, v, atol=1e-9)
+
+
+# --- agent/avoidance.py and Forecast.interacts, main at 7bee8d2: the beta term and the look-ahead test in numpy ---
+
+def virtual_agents(
+    q: np.ndarray,
+    p: np.ndarray,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    arena: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    d = q[None, :] - centers
+    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+    a = d / dist[:, None]
+    mu = (radii / dist)[:, None]
+    q_hat_c = centers + radii[:, None] * a
+    rel = p[None, :] - velocities
+    rel_tangent = rel - np.sum(rel * a, axis=1, keepdims=True) * a
+    p_hat_c = velocities + mu * rel_tangent
+    w, h = arena
+    q_hat_w = np.array([[0.0, q[1]], [w, q[1]], [q[0], 0.0], [q[0], h]])
+    p_hat_w = np.array([[0.0, p[1]], [0.0, p[1]], [p[0], 0.0], [p[0], 0.0]])
+    return np.vstack([q_hat_c, q_hat_w]), np.vstack([p_hat_c, p_hat_w])
+
+
+def beta_input(
+    q: np.ndarray, p: np.ndarray, near: Surroundings, params: BetaParams = BetaParams(), a_brake: float = 0.0, alpha: float = 0.0,
+) -> tuple[np.ndarray, bool]:
+    q_hat, p_hat = virtual_agents(q, p, near.centers, near.radii, near.velocities, near.arena)
+    z = q_hat - q[None, :]
+    dist = np.hypot(z[:, 0], z[:, 1])
+    d_prime = np.full(len(z), near.radius + params.gap)
+    if a_brake > 0:
+        closing = np.maximum(np.einsum("ij,ij->i", p[None, :] - p_hat, z) / np.maximum(dist, 1e-9), 0.0)
+        d_prime = d_prime + closing / max(alpha, 1e-9) + closing**2 / (2 * a_brake)
+    inside = dist < d_prime
+    if not inside.any():
+        return np.zeros(2), False
+    z, p_hat = z[inside], p_hat[inside]
+    d_beta = sigma_norm(d_prime[inside, None], params.eps)
+    zs = sigma_norm(z, params.eps)
+    force = params.c1 * phi_beta(zs, d_beta, params.h)[:, None] * sigma_grad(z, params.eps)
+    b = bump(zs / d_beta, params.h)[:, None]
+    damping = params.c2 * b * (p_hat - p[None, :])
+    return np.sum(force + damping, axis=0), True
+
+
+def surface_distances(q: np.ndarray, centers: np.ndarray, radii: np.ndarray, arena: tuple[float, float]) -> np.ndarray:
+    d = np.linalg.norm(q[..., None, :] - centers, axis=-1) - radii
+    w, h = arena
+    walls = np.stack([q[..., 0], w - q[..., 0], q[..., 1], h - q[..., 1]], axis=-1)
+    return np.concatenate([d, walls], axis=-1)
+
+
+def comes_within(points, centers, radii, limit, arena=None, which=None):
+    if arena is not None:
+        return bool(np.any(surface_distances(points, centers, radii, arena) < limit))
+    which = np.ones(len(radii), dtype=bool) if which is None else which
+    d = np.linalg.norm(centers[:, which] - points[:, None], axis=-1) - radii[which]
+    return bool(np.any(d < limit))

@@ -14,6 +14,7 @@ import pytest
 
 from agent import costgrid as cg
 from agent import dynamics, encircle, hunter, limits, planner, safety, tracking
+from agent.avoidance import BetaParams, Surroundings, beta_input, comes_within
 from agent.dynamics import Drone
 from agent.hunter import ForecastCache, Hunter
 from agent.lqr import EncirclementWeights
@@ -204,11 +205,38 @@ def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
     assert kept > 5000
 
 
+def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
+    """The virtual agents, their ranges and the beta input of eq. 30, with and without the closing speed's
+    stopping distance; and Forecast.interacts' test of a predicted path against obstacles, walls and agents."""
+    rng = np.random.default_rng(8)
+    active = near_walls = 0
+    for trial in range(400):
+        k = int(rng.integers(0, 12))
+        centers = rng.uniform(0, 15, (k, 2)) if trial % 2 else rng.uniform(6, 9, (k, 2))
+        near = Surroundings(float(rng.uniform(0.1, 0.3)), centers, rng.uniform(0.1, 1.0, k), rng.normal(size=(k, 2)) * 0.5,
+                            (15.0, 15.0), np.arange(k) >= k // 2)
+        q, p = rng.uniform(-0.2, 15.2, 2) if trial % 3 else rng.uniform(6, 9, 2), rng.normal(size=2) * 1.5
+        for a_brake in (0.0, 5.0):
+            got, want = beta_input(q, p, near, BetaParams(), a_brake, 5.5759), ref.beta_input(q, p, near, BetaParams(), a_brake, 5.5759)
+            assert same(got[0], want[0]) and got[1] == want[1]
+            active += got[1]
+        points = np.cumsum(rng.normal(size=(16, 2)) * 0.3, axis=0) + q
+        track = centers[None] + 0.2 * np.arange(16)[:, None, None] * near.velocities[None]
+        which = rng.random(k) < 0.7
+        for limit in (0.05, 0.3, 1.0):
+            want = ref.comes_within(points, track, near.radii, limit, (15.0, 15.0))
+            assert comes_within(points, track, near.radii, limit, (15.0, 15.0)) == want
+            assert comes_within(points, track, near.radii, limit, None, which) == ref.comes_within(points, track, near.radii, limit, None, which)
+            near_walls += want
+    assert 100 < active < 700 and 200 < near_walls < 1100
+
+
 REFERENCE = {  # where the hot path looks each function up, and the reference to swap in
     (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
     (world_sim, "step"): ref.step, (world_sim, "bounce"): ref.bounce, (hunter, "obstacle_tracks"): ref.obstacle_tracks,
+    (hunter, "beta_input"): ref.beta_input, (hunter, "comes_within"): ref.comes_within,
 }
 
 
