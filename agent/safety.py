@@ -267,30 +267,47 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
     base = scene.base[row, :samples]  # (S, 2): the samples at t = dt .. S dt
     m = scene.m[:samples]
     ub = scene.u_brake[row]
-    rel = base[:, None, :] - scene.moving_tracks[:samples]  # (S, Mm, 2)
-    dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
     need = scene.moving_radii + scene.radii[row] + p.safety_gap
-    threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
     out, chosen = [], {}
-    for k in np.flatnonzero(threat):
+    for k in np.flatnonzero(_threats(base, scene.moving_tracks, need, m, d.a_max)):
         key = int(scene.moving_index[k])
         mode = modes.get(key) or classify(scene, row, k)
         chosen[key] = mode
+        rel = base - scene.moving_tracks[:samples, k]  # (S, 2)
         if mode[0] == "facing":
-            n = rel[:, k] / dist[:, k, None]
-            short = need[k] - dist[:, k]  # m, how much the braking trajectory falls short at each sample
+            dist = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
+            n = rel / dist[:, None]
+            short = need[k] - dist  # m, how much the braking trajectory falls short at each sample
             keep = short > -m * 2 * d.a_max
         else:  # only the samples at which the obstacle is alongside need the offset
             normal = np.array(mode[1])
-            along = rel[:, k] @ np.array([normal[1], -normal[0]])
+            along = rel @ np.array([normal[1], -normal[0]])
             n = np.broadcast_to(normal, (len(m), 2))
-            short = need[k] - rel[:, k] @ normal
+            short = need[k] - rel @ normal
             keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
         if keep.any():
             asked = n[keep] @ ub + short[keep] / m[keep]
             # what no input can give asks for the most any can: away at nearly full tilt
             out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
     return out, chosen
+
+
+@jit
+def _threats(base, tracks, need, m, a_max):
+    """Per moving obstacle: whether braking from now would come within `need` of it, less what twice the
+    attitude limit for one period can change, at some sample (base (S, 2), tracks (>= S, Mm, 2))."""
+    threat = np.zeros(need.shape[0], dtype=np.bool_)
+    for k in range(need.shape[0]):
+        for s in range(base.shape[0]):
+            dx, dy = base[s, 0] - tracks[s, k, 0], base[s, 1] - tracks[s, k, 1]
+            slack = -m[s] * 2 * a_max
+            far = 1.001 * (need[k] - slack) + 1e-9  # far beyond (with a margin for rounding): no hypot needed
+            if dx * dx + dy * dy > far * far:
+                continue
+            if need[k] - max(np.hypot(dx, dy), 1e-9) > slack:
+                threat[k] = True
+                break
+    return threat
 
 
 def classify(scene: SafetyScene, row: int, k: int) -> tuple:

@@ -20,7 +20,7 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import SPEED_CAP, TOLERANCE, Constraints, SafetyScene, input_polygon
+from agent.safety import SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene, classify, input_polygon
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -397,6 +397,40 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
                 rhs = sign * ub[axis] + deficit[keep] / m[keep]
                 out = _joined(out, Constraints(n, np.minimum(rhs, sign * ub[axis])))
     return out
+
+
+def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:
+    p, d = scene.params, scene.drone
+    if not len(scene.moving_radii):
+        return [], {}
+    samples = min(max(int(round(p.moving_horizon / d.dt)), 1), len(scene.m) - 1)
+    base = scene.base[row, :samples]  # (S, 2): the samples at t = dt .. S dt
+    m = scene.m[:samples]
+    ub = scene.u_brake[row]
+    rel = base[:, None, :] - scene.moving_tracks[:samples]  # (S, Mm, 2)
+    dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
+    need = scene.moving_radii + scene.radii[row] + p.safety_gap
+    threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
+    out, chosen = [], {}
+    for k in np.flatnonzero(threat):
+        key = int(scene.moving_index[k])
+        mode = modes.get(key) or classify(scene, row, k)
+        chosen[key] = mode
+        if mode[0] == "facing":
+            n = rel[:, k] / dist[:, k, None]
+            short = need[k] - dist[:, k]  # m, how much the braking trajectory falls short at each sample
+            keep = short > -m * 2 * d.a_max
+        else:  # only the samples at which the obstacle is alongside need the offset
+            normal = np.array(mode[1])
+            along = rel[:, k] @ np.array([normal[1], -normal[0]])
+            n = np.broadcast_to(normal, (len(m), 2))
+            short = need[k] - rel[:, k] @ normal
+            keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
+        if keep.any():
+            asked = n[keep] @ ub + short[keep] / m[keep]
+            # what no input can give asks for the most any can: away at nearly full tilt
+            out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
+    return out, chosen
 
 
 def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,

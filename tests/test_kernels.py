@@ -195,14 +195,23 @@ def random_scenes(rng, count):
 
 
 def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
+    """The hard rows and every moving obstacle's rows, each way round it."""
     rng = np.random.default_rng(7)
-    kept = 0
+    kept = families = 0
     for scene in random_scenes(rng, 150):
         for row in range(len(scene.radii)):
             got, want = safety.hard_constraints(scene, row), ref.hard_constraints(scene, row)
             assert same(got.a, want.a) and same(got.b, want.b)
             kept += len(got.b)
-    assert kept > 5000
+            (fast, chosen), (slow, ways) = safety.moving_constraints(scene, row, {}), ref.moving_constraints(scene, row, {})
+            assert chosen == ways and len(fast) == len(slow)
+            for f, g in zip(fast, slow):
+                assert same(f.a, g.a) and same(f.b, g.b) and same(f.scale, g.scale) and same(f.asked, g.asked)
+            for modes in safety._alternatives(chosen, scene, row):  # the other ways round
+                (fast, _), (slow, _) = safety.moving_constraints(scene, row, modes), ref.moving_constraints(scene, row, modes)
+                assert all(same(f.a, g.a) and same(f.b, g.b) and same(f.asked, g.asked) for f, g in zip(fast, slow))
+                families += len(fast)
+    assert kept > 5000 and families > 200
 
 
 def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
