@@ -35,6 +35,7 @@ from agent.hunter import Hunter
 from agent.messages import ClaimOp, Hello, Roster, Setpoint, Status, flat_fields
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, Turn
+from agent.safety import SafetyScene, safe_input
 from coordinator.messages import Grant
 from tools.net import DropCounter, Keys, Shell, Stopper, incarnation, live_tokens, open_session
 from world.messages import WorldState, read_summary
@@ -425,6 +426,10 @@ def warm_up(params: Params) -> None:
     for k in range(1, 13):
         for dt in (params.dt, params.dt_plan):
             EncirclementLaw.build(k, params.weights, replace(params.drone, dt=dt))
+    # an obstacle rushing at an agent: the safety layer's moving rows, escape maneuvers and evasion plan
+    scene = SafetyScene(states[:1], world.agent_radii[:1], np.array([[9.4, 5.1], [6.5, 5.0]]), np.array([[-2.0, 0.0], [0.0, 0.0]]),
+                        np.array([0.4, 0.4]), world.arena, params.safety, params.drone)
+    safe_input(np.zeros(2), scene, 0, {})
 
 
 def run(args, params: Params) -> int:

@@ -140,7 +140,7 @@ class SafetyScene:
         self.moving_index = np.flatnonzero(moving)  # each moving obstacle's index in the world state
         if tracks is None:
             tracks = obstacle_tracks(obstacle_positions, obstacle_velocities, obstacle_radii, arena, steps, drone.dt)
-        self.moving_tracks = tracks[1 : steps + 1, moving]  # (steps, Mm, 2) at the samples' times
+        self.moving_tracks = np.ascontiguousarray(tracks[1 : steps + 1, moving])  # (steps, Mm, 2) at the samples' times
 
 
 @dataclass
@@ -469,24 +469,47 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     x0 = scene.axes[row]  # (3, 2)
     free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
-    radius = scene.radii[row] + p.safety_gap
-    margin = np.full(pos.shape[:2], np.inf)
-    if len(scene.moving_radii):
-        dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
-        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
-        margin = np.minimum(margin, gap.min(axis=(2, 3)))
-    if len(scene.static_radii):
-        dd = pos[:, :, :, None, :] - scene.static_centers
-        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
-    others = np.arange(len(scene.radii)) != row
-    if others.any():
-        dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
-        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
-    w, h = scene.arena
-    walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
-    margin = np.minimum(margin, walls.min(axis=(2, 3)))
+    margin = _escape_margins(pos, scene.moving_tracks, scene.moving_radii, scene.static_centers, scene.static_radii,
+                             scene.base, scene.radii, row, scene.radii[row] + p.safety_gap, float(scene.arena[0]),
+                             float(scene.arena[1]))
     best = margin.max(axis=0)  # for each input, its best hold
     return u, best
+
+
+@jit
+def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, base, radii, row, radius, width, height):
+    """For every maneuver's trajectory pos[h, u] (S, 2): its least surface clearance beyond `radius` to the
+    moving obstacles (tracks (S, Mm, 2)), the static ones, the other agents braking (base (N, S + 1, 2)) and
+    the walls. A minimum is exact in any order; a circle too far to lower it is passed without its hypot."""
+    holds, inputs, samples = pos.shape[0], pos.shape[1], pos.shape[2]
+    margin = np.empty((holds, inputs))
+    for h in range(holds):
+        for u in range(inputs):
+            least = np.inf
+            for s in range(samples):
+                x, y = pos[h, u, s, 0], pos[h, u, s, 1]
+                for k in range(moving_radii.shape[0]):
+                    least = _gap(x - tracks[s, k, 0], y - tracks[s, k, 1], moving_radii[k], radius, least)
+                for k in range(static_radii.shape[0]):
+                    least = _gap(x - static_centers[k, 0], y - static_centers[k, 1], static_radii[k], radius, least)
+                for k in range(radii.shape[0]):
+                    if k != row:
+                        least = _gap(x - base[k, s, 0], y - base[k, s, 1], radii[k], radius, least)
+                least = min(least, x - radius, (width - x) - radius, y - radius, (height - y) - radius)
+            margin[h, u] = least
+    return margin
+
+
+@inline
+def _gap(dx, dy, other, radius, least):
+    """min(least, |d| - other - radius), the hypot skipped where the squared distance shows it cannot lower
+    `least` (with a margin for rounding)."""
+    bound = least + other + radius
+    if bound > 1e-6 and bound < np.inf:
+        far = 1.001 * bound + 1e-9
+        if dx * dx + dy * dy > far * far:
+            return least
+    return min(least, np.hypot(dx, dy) - other - radius)
 
 
 def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:

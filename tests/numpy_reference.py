@@ -20,7 +20,8 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene, classify, input_polygon
+from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
+                          classify, input_polygon, maneuver_rows)
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -431,6 +432,40 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
             # what no input can give asks for the most any can: away at nearly full tilt
             out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
     return out, chosen
+
+
+def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray, np.ndarray]:
+    p, d = scene.params, scene.drone
+    steps = len(scene.m) - 1
+    r, m = maneuver_rows(d.dt, d.alpha, p.brake_gain, steps, ESCAPE_HOLDS)
+    ang = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
+    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    u = np.vstack([f * d.a_max * unit for f in ESCAPE_TILTS])  # (U, 2)
+    ok = np.all(u @ hard.a.T >= hard.b - TOLERANCE, axis=1) if len(hard.b) else np.ones(len(u), bool)
+    u = u[ok]
+    if not len(u):
+        return np.zeros((0, 2)), np.zeros(0)
+    x0 = scene.axes[row]  # (3, 2)
+    free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
+    pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
+    radius = scene.radii[row] + p.safety_gap
+    margin = np.full(pos.shape[:2], np.inf)
+    if len(scene.moving_radii):
+        dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
+        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
+        margin = np.minimum(margin, gap.min(axis=(2, 3)))
+    if len(scene.static_radii):
+        dd = pos[:, :, :, None, :] - scene.static_centers
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
+    others = np.arange(len(scene.radii)) != row
+    if others.any():
+        dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
+    w, h = scene.arena
+    walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
+    margin = np.minimum(margin, walls.min(axis=(2, 3)))
+    best = margin.max(axis=0)  # for each input, its best hold
+    return u, best
 
 
 def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,

@@ -195,9 +195,9 @@ def random_scenes(rng, count):
 
 
 def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
-    """The hard rows and every moving obstacle's rows, each way round it."""
+    """The hard rows, every moving obstacle's rows (each way round it) and the escape maneuvers' margins."""
     rng = np.random.default_rng(7)
-    kept = families = 0
+    kept = families = escapes = 0
     for scene in random_scenes(rng, 150):
         for row in range(len(scene.radii)):
             got, want = safety.hard_constraints(scene, row), ref.hard_constraints(scene, row)
@@ -211,7 +211,10 @@ def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
                 (fast, _), (slow, _) = safety.moving_constraints(scene, row, modes), ref.moving_constraints(scene, row, modes)
                 assert all(same(f.a, g.a) and same(f.b, g.b) and same(f.asked, g.asked) for f, g in zip(fast, slow))
                 families += len(fast)
-    assert kept > 5000 and families > 200
+            fast, slow = safety.escapes(scene, row, want), ref.escapes(scene, row, want)
+            assert same(fast, slow)
+            escapes += len(fast[1])
+    assert kept > 5000 and families > 200 and escapes > 5000
 
 
 def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
