@@ -122,39 +122,42 @@ def _occupancy(centers, radii, inflate, cell, width, height, nx, ny):
     return blocked
 
 
-def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
+def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float,
+                       near: tuple[int, int, int] | None = None) -> np.ndarray:
     """Cost-to-seeds through free cells (seeds count as free) with 8-connected steps weighted w_axis and
     w_diag: Dijkstra on the grid, its priority queue two first-in-first-out queues (one per step weight:
     cells leave in order of cost, so each queue is sorted by itself). Every correct Dijkstra gives the same
     floating-point sums (a cell's is its cheapest settled neighbour's plus one step): scipy's on the grid
-    graph too, to the bit."""
-    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag))
+    graph too, to the bit. `near` (x, y, r): only the cells within r of cell (x, y) along each axis are needed;
+    the search stops once they are all settled (their costs are final then), the others left too high."""
+    sx, sy, radius = (-1, -1, -1) if near is None else near
+    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag), int(sx), int(sy), int(radius))
 
 
 @jit
 def _padded(mask):
     """mask (nx, ny) flattened with a border of False cells around it: neighbours need no bounds checks."""
     nx, ny = mask.shape
-    out = np.zeros((nx + 2) * (ny + 2), dtype=np.bool_)
-    for x in range(nx):
-        for y in range(ny):
-            out[(x + 1) * (ny + 2) + y + 1] = mask[x, y]
-    return out
+    out = np.zeros((nx + 2, ny + 2), dtype=np.bool_)
+    out[1:-1, 1:-1] = mask
+    return out.ravel()
 
 
 @jit
 def _unpadded(flat, nx, ny):
-    out = np.empty((nx, ny))
-    for x in range(nx):
-        for y in range(ny):
-            out[x, y] = flat[(x + 1) * (ny + 2) + y + 1]
-    return out
+    return flat.reshape((nx + 2, ny + 2))[1:-1, 1:-1].copy()
 
 
 @jit
-def _dijkstra(passable, seeds, w_axis, w_diag):
+def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
     nx, ny = passable.shape
     row = ny + 2
+    x0, x1, y0, y1 = max(sx - radius, 0), min(sx + radius + 1, nx), max(sy - radius, 0), min(sy + radius + 1, ny)
+    wanted = 0  # the passable cells near (sx, sy), if only they are needed
+    if sx >= 0:
+        for x in range(x0, x1):
+            for y in range(y0, y1):
+                wanted += passable[x, y]
     axis_steps = np.array([row, -row, 1, -1])
     diag_steps = np.array([row + 1, row - 1, -row + 1, -row - 1])
     open_ = _padded(passable)
@@ -181,6 +184,12 @@ def _dijkstra(passable, seeds, w_axis, w_diag):
         if d > dist[c] or not open_[c]:  # already settled at a lower cost (or a seed settled twice)
             continue
         open_[c] = False
+        if sx >= 0:
+            x, y = c // row - 1, c % row - 1
+            if x0 <= x < x1 and y0 <= y < y1:
+                wanted -= 1
+                if wanted == 0:
+                    break
         a_tail = _relax(c, d + w_axis, axis_steps, open_, dist, axis_key, axis_cell, a_tail)
         d_tail = _relax(c, d + w_diag, diag_steps, open_, dist, diag_key, diag_cell, d_tail)
     return _unpadded(dist, nx, ny)
@@ -205,9 +214,10 @@ class GridGraph:
     def __init__(self, free: np.ndarray, w_axis: float, w_diag: float) -> None:
         self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
 
-    def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None) -> np.ndarray:
+    def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None,
+                  near: tuple[int, int, int] | None = None) -> np.ndarray:
         free = self.free if removed is None else self.free & ~removed
-        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag)
+        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag, near)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -327,15 +337,17 @@ def _min(a, b):
 
 
 def final_layer(
-    free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None
+    free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None,
+    near: tuple[int, int, int] | None = None,
 ) -> np.ndarray:
     """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs. With
-    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed."""
+    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed.
+    `near`: only the cells there are needed (`weighted_wavefront`)."""
     if connectivity == 4:
         return wavefront(free, goal) * (j_s + j_t)
     if graph is not None:
-        return graph.distances(goal, graph.free & ~free)
-    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
+        return graph.distances(goal, graph.free & ~free, near)
+    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t, near)
 
 
 def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0, connectivity: int = 4) -> np.ndarray:

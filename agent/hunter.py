@@ -283,13 +283,13 @@ class Hunter:
         p = self.params
         state = world.agent_states[row]
         others = np.arange(len(world.agent_ids)) != row
-        is_agent = np.arange(len(world.obstacle_radii) + int(others.sum())) >= len(world.obstacle_radii)
+        mates, m = world.agent_states[others], len(world.obstacle_radii)
         near = Surroundings(
             world.agent_radii[row],
-            np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]]),
+            np.concatenate([world.obstacle_positions, mates[:, 0:2]]),
             np.concatenate([world.obstacle_radii, world.agent_radii[others]]),
-            np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]]),
-            world.arena, is_agent,
+            np.concatenate([world.obstacle_velocities, mates[:, 2:4]]),
+            world.arena, np.arange(m + len(mates)) >= m,
         )
         u_beta, active = beta_input(state[0:2], state[2:4], near, p.beta, p.a_max if p.beta_closing else 0.0, p.alpha)
         if active and p.beta_mode == "replace":

@@ -99,7 +99,8 @@ def plan(
         cost = cell_costs(cost)
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
-    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph)
+    near = (int(start[0]), int(start[1]), cost.shape[0] - 1)  # the last layer's cells the forward search reads
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph, near)
     if not np.isfinite(j_final[tuple(start)]):
         # the agent's own cell is cut off from the goal (by agents sitting at t_f, or by obstacles around it):
         # cells without a way around get a finite, dear cost-to-go through the others' cells

@@ -31,7 +31,7 @@ import numpy as np
 import quadprog
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
-from agent.kernels import inline, jit, matvec
+from agent.kernels import floats, inline, jit, matvec
 
 POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
 SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit
@@ -129,9 +129,9 @@ class SafetyScene:
         rows, self.m = braking_rows(drone.dt, drone.alpha, params.brake_gain, steps)
         axes = agent_states.reshape(-1, 3, 2)  # (N, [p, v, a], [x, y])
         self.axes = axes
-        self.base = np.einsum("sj,njd->nsd", rows, axes)  # (N, steps + 1, 2)
+        self.base = _combined(rows, floats(axes))  # (N, steps + 1, 2)
         fx, fu = discrete_model(drone.dt, drone.alpha)
-        self.v_next, self.g_v = np.einsum("j,njd->nd", fx[2, [0, 2, 4]], axes), fu[2, 0]  # next velocity at u = 0, and per unit u
+        self.v_next, self.g_v = _combined(fx[2:3, [0, 2, 4]], floats(axes))[:, 0], fu[2, 0]  # next velocity at u = 0, and per unit u
         self.u_brake = -params.brake_gain * agent_states[:, 2:4]
         self.radii = agent_radii
         moving = np.hypot(obstacle_velocities[:, 0], obstacle_velocities[:, 1]) > 0 if len(obstacle_radii) else np.zeros(0, bool)
@@ -141,6 +141,17 @@ class SafetyScene:
         if tracks is None:
             tracks = obstacle_tracks(obstacle_positions, obstacle_velocities, obstacle_radii, arena, steps, drone.dt)
         self.moving_tracks = np.ascontiguousarray(tracks[1 : steps + 1, moving])  # (steps, Mm, 2) at the samples' times
+
+
+@jit
+def _combined(rows, axes):
+    """out[n, s] = rows[s] . axes[n] (rows (S, 3), axes (N, 3, 2)), summed in order as np.einsum does."""
+    out = np.empty((axes.shape[0], rows.shape[0], 2))
+    for n in range(axes.shape[0]):
+        for s in range(rows.shape[0]):
+            for d in range(2):
+                out[n, s, d] = rows[s, 0] * axes[n, 0, d] + rows[s, 1] * axes[n, 1, d] + rows[s, 2] * axes[n, 2, d]
+    return out
 
 
 @dataclass

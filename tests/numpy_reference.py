@@ -21,7 +21,7 @@ from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
 from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
-                          classify, input_polygon, maneuver_rows)
+                          braking_rows, classify, input_polygon, maneuver_rows)
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -363,6 +363,13 @@ def _outside(points, others, need, m, u_brake, share, reach):
     n = d[keep] / dist[keep][:, None]
     rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
     return Constraints(n, np.minimum(rhs, n @ u_brake))
+
+
+def braking_trajectories(scene):  # SafetyScene's base and v_next
+    steps = len(scene.m) - 1
+    rows, _ = braking_rows(scene.drone.dt, scene.drone.alpha, scene.params.brake_gain, steps)
+    fx, _ = discrete_model(scene.drone.dt, scene.drone.alpha)
+    return np.einsum("sj,njd->nsd", rows, scene.axes), np.einsum("j,njd->nd", fx[2, [0, 2, 4]], scene.axes)
 
 
 def hard_constraints(scene: SafetyScene, row: int) -> Constraints:

@@ -58,7 +58,12 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
         seeds = np.zeros_like(free)
         seeds[tuple(rng.integers(0, 60, (2, 1 + trial % 3)))] = True  # one to three seeds
         assert same(cg.wavefront(free, seeds), ref.wavefront(free, seeds))
-        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2), ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2))
+        full = ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2)
+        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2), full)
+        x, y, r = (int(c) for c in rng.integers(0, 60, 3) // (1, 1, 3))  # stopped once the cells near (x, y) are settled
+        part = cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, (x, y, r))
+        box = (slice(max(x - r, 0), x + r + 1), slice(max(y - r, 0), y + r + 1))
+        assert same(part[box], full[box]) and np.all(part >= full)
         j_s, j_t = (1.0, 1.0) if trial % 2 else (0.7, 1.3)
         for conn in (4, 8):
             j_final = ref.final_layer(free, seeds, j_t, j_s, conn)
@@ -195,10 +200,11 @@ def random_scenes(rng, count):
 
 
 def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
-    """The hard rows, every moving obstacle's rows (each way round it) and the escape maneuvers' margins."""
+    """The braking trajectories, the hard rows, every moving obstacle's rows (each way round it) and the escape maneuvers' margins."""
     rng = np.random.default_rng(7)
     kept = families = escapes = 0
     for scene in random_scenes(rng, 150):
+        assert same((scene.base, scene.v_next), ref.braking_trajectories(scene))
         for row in range(len(scene.radii)):
             got, want = safety.hard_constraints(scene, row), ref.hard_constraints(scene, row)
             assert same(got.a, want.a) and same(got.b, want.b)
