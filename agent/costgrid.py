@@ -19,6 +19,7 @@ whole-array numpy transcription they are pinned to, bit for bit (tests/test_kern
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -52,7 +53,7 @@ class Grid:
     height: float
     cell: float
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int]:
         return (int(math.ceil(self.width / self.cell - 1e-9)), int(math.ceil(self.height / self.cell - 1e-9)))
 

@@ -60,6 +60,9 @@ class Forecast:
     _safety: SafetyScene | None = field(default=None, repr=False)
     _track: np.ndarray | None = field(default=None, repr=False)
     _settled: np.ndarray | None = field(default=None, repr=False)
+    _grid: costgrid.Grid | None = field(default=None, repr=False)
+    _slots: dict = field(default_factory=dict, repr=False)  # by time: every row's place on the ring
+    _cells: dict = field(default_factory=dict, repr=False)  # by row: its predicted path's cells
 
     @staticmethod
     def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
@@ -122,7 +125,9 @@ class Forecast:
 
     @property
     def grid(self) -> costgrid.Grid:
-        return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
+        if self._grid is None:
+            self._grid = costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
+        return self._grid
 
     def cell_costs(self, rescue: bool = False) -> np.ndarray:
         """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
@@ -170,10 +175,14 @@ class Forecast:
         return int(ix), int(iy)
 
     def slots(self, t: float = 0.0) -> np.ndarray:
-        """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity."""
-        w = self.world
-        ring = np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
-        return w.target_position + t * w.target_velocity + w.ring.radius * ring
+        """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity
+        (computed once per world state and time: every planner's goal asks)."""
+        if t not in self._slots:
+            w = self.world
+            ring = np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
+            self._slots[t] = w.target_position + t * w.target_velocity + w.ring.radius * ring
+            self._slots[t].setflags(write=False)
+        return self._slots[t]
 
     def slot(self, row: int, t: float = 0.0) -> np.ndarray:
         """The agent's place on the ring at time t."""
@@ -189,8 +198,12 @@ class Forecast:
         return self._settled
 
     def layer_cells(self, row: int) -> np.ndarray:
-        """Agent row's predicted encirclement path as grid cells at the planner layers."""
-        return self.grid.cell_of(self.predicted(self.params.layers)[:, row])
+        """Agent row's predicted encirclement path as grid cells at the planner layers (computed once per world
+        state: every planner derives the others' paths)."""
+        if row not in self._cells:
+            self._cells[row] = self.grid.cell_of(self.predicted(self.params.layers)[:, row])
+            self._cells[row].setflags(write=False)
+        return self._cells[row]
 
     def agent_cells(self, agent_id: int) -> np.ndarray | None:
         """`layer_cells` by agent id; None for an agent not in this world state."""
