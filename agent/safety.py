@@ -284,23 +284,43 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
         key = int(scene.moving_index[k])
         mode = modes.get(key) or classify(scene, row, k)
         chosen[key] = mode
-        rel = base - scene.moving_tracks[:samples, k]  # (S, 2)
-        if mode[0] == "facing":
-            dist = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
-            n = rel / dist[:, None]
-            short = need[k] - dist  # m, how much the braking trajectory falls short at each sample
-            keep = short > -m * 2 * d.a_max
-        else:  # only the samples at which the obstacle is alongside need the offset
-            normal = np.array(mode[1])
-            along = rel @ np.array([normal[1], -normal[0]])
-            n = np.broadcast_to(normal, (len(m), 2))
-            short = need[k] - rel @ normal
-            keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
-        if keep.any():
-            asked = n[keep] @ ub + short[keep] / m[keep]
-            # what no input can give asks for the most any can: away at nearly full tilt
-            out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
+        facing = mode[0] == "facing"
+        normal = (0.0, 0.0) if facing else mode[1]
+        a, b, scale, asked = _threat_rows(base, scene.moving_tracks, k, need[k], m, ub, d.a_max, SOFT_CAP, facing,
+                                          float(normal[0]), float(normal[1]))
+        if len(b):
+            out.append(Constraints(a, b, scale, asked))
     return out, chosen
+
+
+@jit
+def _threat_rows(base, tracks, k, need, m, ub, a_max, cap, facing, nx, ny):
+    """Moving obstacle k's rows (a, b, scale, asked) for the braking trajectory base (S, 2). Facing it: the
+    tangent half-plane at every sample; aside along normal (nx, ny): every sample at which it is alongside
+    (within `need` and what twice the attitude limit for a period changes), beyond the half-plane along its
+    way. Only samples some input could violate; `asked` (n . u_b + shortfall / m) capped at cap * a_max in b,
+    since what no input can give asks for the most any can: away at nearly full tilt."""
+    samples = base.shape[0]
+    rel = np.empty((samples, 2))
+    for s in range(samples):
+        rel[s, 0], rel[s, 1] = base[s, 0] - tracks[s, k, 0], base[s, 1] - tracks[s, k, 1]
+    a, short, scale = np.empty((samples, 2)), np.empty(samples), np.empty(samples)
+    kept = 0
+    if facing:
+        for s in range(samples):
+            dist = max(np.hypot(rel[s, 0], rel[s, 1]), 1e-9)
+            if need - dist > -m[s] * 2 * a_max:  # how much the braking trajectory falls short, in m
+                a[kept, 0], a[kept, 1], short[kept], scale[kept] = rel[s, 0] / dist, rel[s, 1] / dist, need - dist, m[s]
+                kept += 1
+    else:
+        along, offset = matvec(rel, np.array([ny, -nx])), matvec(rel, np.array([nx, ny]))
+        for s in range(samples):
+            if need - offset[s] > -m[s] * 2 * a_max and abs(along[s]) < need + m[s] * 2 * a_max:
+                a[kept, 0], a[kept, 1], short[kept], scale[kept] = nx, ny, need - offset[s], m[s]
+                kept += 1
+    a, scale = a[:kept].copy(), scale[:kept].copy()
+    asked = (matvec(a, ub) if kept else np.empty(0)) + short[:kept] / scale
+    return a, np.minimum(asked, cap * a_max), scale, asked
 
 
 @jit
