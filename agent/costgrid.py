@@ -159,8 +159,7 @@ def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
         for x in range(x0, x1):
             for y in range(y0, y1):
                 wanted += passable[x, y]
-    axis_steps = np.array([row, -row, 1, -1])
-    diag_steps = np.array([row + 1, row - 1, -row + 1, -row - 1])
+    steps = np.array([row, -row, 1, -1, row + 1, row - 1, -row + 1, -row - 1])  # the axes, then the diagonals
     open_ = _padded(passable)
     dist = np.full(open_.shape[0], np.inf)
     seed_cells = np.flatnonzero(_padded(seeds))
@@ -191,21 +190,23 @@ def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
                 wanted -= 1
                 if wanted == 0:
                     break
-        a_tail = _relax(c, d + w_axis, axis_steps, open_, dist, axis_key, axis_cell, a_tail)
-        d_tail = _relax(c, d + w_diag, diag_steps, open_, dist, diag_key, diag_cell, d_tail)
+        # offer the step's cost to the open neighbours; the improved ones join their step's queue (written out,
+        # not a helper: arrays passed to a helper per cell cost their reference counting, a sixth of the search)
+        cost = d + w_axis
+        for k in range(4):
+            n = c + steps[k]
+            if open_[n] and cost < dist[n]:
+                dist[n] = cost
+                axis_key[a_tail], axis_cell[a_tail] = cost, n
+                a_tail += 1
+        cost = d + w_diag
+        for k in range(4, 8):
+            n = c + steps[k]
+            if open_[n] and cost < dist[n]:
+                dist[n] = cost
+                diag_key[d_tail], diag_cell[d_tail] = cost, n
+                d_tail += 1
     return _unpadded(dist, nx, ny)
-
-
-@inline
-def _relax(c, cost, steps, open_, dist, keys, cells, tail):
-    """Offer `cost` to c's open neighbours along `steps`; the improved ones join the queue. Returns its tail."""
-    for k in range(steps.shape[0]):
-        n = c + steps[k]
-        if open_[n] and cost < dist[n]:
-            dist[n] = cost
-            keys[tail], cells[tail] = cost, n
-            tail += 1
-    return tail
 
 
 class GridGraph:

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 from agent import dynamics
@@ -61,16 +62,16 @@ class Params:
         if self.dt_plan < self.dt:
             raise ValueError("dt_plan must be at least dt")
 
-    @property
+    @functools.cached_property  # computed once, kept in the instance's __dict__ (fields, equality, hash untouched)
     def a_max(self) -> float:
         return dynamics.max_acceleration(self.max_tilt_deg)
 
-    @property
+    @functools.cached_property
     def drone(self) -> dynamics.Drone:
         """The drone as the controller models it, at the control period."""
         return dynamics.Drone(self.alpha, self.dt, self.a_max, self.v_max)
 
-    @property
+    @functools.cached_property
     def layers(self) -> int:
         return int(round(self.window / self.dt_plan)) + 1
 
