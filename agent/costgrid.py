@@ -35,10 +35,14 @@ DIAGONALS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
 SQRT2 = float(np.sqrt(2.0))
 
 
+ACTIONS_8 = np.vstack([ACTIONS, DIAGONALS])
+
+
 def actions(connectivity: int = 4) -> np.ndarray:
-    return ACTIONS if connectivity == 4 else np.vstack([ACTIONS, DIAGONALS])
+    return ACTIONS if connectivity == 4 else ACTIONS_8
 
 
+@functools.lru_cache(maxsize=16)
 def action_costs(connectivity: int, j_t: float, j_s: float) -> np.ndarray:
     """eq. 27, with a diagonal step costing sqrt(2) j_s + j_t."""
     c = [j_t] + [j_s + j_t] * 4
