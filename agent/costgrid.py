@@ -82,49 +82,74 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     Only a square patch around each circle is tested, so the cost is L * M * patch, not L * M * cells, and a
     circle that stays put is tested in one layer only.
     """
-    nx, ny = grid.shape
-    return _occupancy(floats(centers), floats(radii), float(inflate), float(grid.cell), float(grid.width),
-                      float(grid.height), nx, ny)
+    return _levels(floats(centers), floats(radii), np.array([float(inflate)]), float(grid.cell), float(grid.width),
+                   float(grid.height), *grid.shape).view(np.bool_)
+
+
+def obstacle_costs(grid: Grid, centers: np.ndarray, radii: np.ndarray, hard: float, soft: float, j_margin: float,
+                   j_blocked: float = INF) -> np.ndarray:
+    """cell_costs(occupancy(.., hard), occupancy(.., soft), j_margin, j_blocked), in one pass over the patches."""
+    levels = _levels(floats(centers), floats(radii), np.array([float(soft), float(hard)]), float(grid.cell),
+                     float(grid.width), float(grid.height), *grid.shape)
+    return _level_costs(levels, _costs_by_level(j_margin, j_blocked))
 
 
 @jit
-def _occupancy(centers, radii, inflate, cell, width, height, nx, ny):
+def _levels(centers, radii, inflates, cell, width, height, nx, ny):
+    """Per layer and cell, bit k set where `occupancy` with inflates[k] blocks it."""
     layers = centers.shape[0]
-    blocked = np.zeros((layers, nx, ny), dtype=np.bool_)
-    for ix in range(nx):  # the walls
-        x = (ix + 0.5) * cell
-        for iy in range(ny):
-            y = (iy + 0.5) * cell
-            if x < inflate or x > width - inflate or y < inflate or y > height - inflate:
-                blocked[:, ix, iy] = True
-    still_cells = np.zeros((nx, ny), dtype=np.bool_)
-    any_still = False
+    fixed = np.zeros((nx, ny), dtype=np.uint8)  # what every layer has: the walls and the circles that stay put
+    for k in range(inflates.shape[0]):
+        inflate, bit = inflates[k], np.uint8(1 << k)
+        for ix in range(nx):
+            x = (ix + 0.5) * cell
+            for iy in range(ny):
+                y = (iy + 0.5) * cell
+                if x < inflate or x > width - inflate or y < inflate or y > height - inflate:
+                    fixed[ix, iy] |= bit
+    still = np.ones(centers.shape[1], dtype=np.bool_)
     for m in range(centers.shape[1]):
-        still = layers > 1
+        still[m] = layers > 1
         for n in range(1, layers):
             if centers[n, m, 0] != centers[0, m, 0] or centers[n, m, 1] != centers[0, m, 1]:
-                still = False
+                still[m] = False
                 break
-        any_still |= still
-        reach = radii[m] + inflate
-        r2 = reach * reach
-        half = int(math.ceil(reach / cell)) + 1
-        for n in range(1 if still else layers):
-            out = still_cells if still else blocked[n]
-            cx, cy = centers[n, m, 0], centers[n, m, 1]
-            bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
-            for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
-                dx = (ix + 0.5) * cell - cx
-                dx2, row = dx * dx, out[ix]
-                for iy in range(max(by - half, 0), min(by + half + 1, ny)):
-                    dy = (iy + 0.5) * cell - cy
-                    row[iy] |= dx2 + dy * dy < r2  # no branch: the loop vectorises
-    if any_still:  # a circle at the same place in every layer was tested once: mark it in all
-        for ix in range(nx):
-            for iy in range(ny):
-                if still_cells[ix, iy]:
-                    blocked[:, ix, iy] = True
-    return blocked
+        if still[m]:  # tested in one layer only
+            _stamp(fixed, centers[0, m, 0], centers[0, m, 1], radii[m], inflates, cell, nx, ny)
+    levels = np.empty((layers, nx, ny), dtype=np.uint8)
+    for n in range(layers):
+        levels[n] = fixed
+        for m in range(centers.shape[1]):
+            if not still[m]:
+                _stamp(levels[n], centers[n, m, 0], centers[n, m, 1], radii[m], inflates, cell, nx, ny)
+    return levels
+
+
+@jit
+def _stamp(out, cx, cy, radius, inflates, cell, nx, ny):
+    """Set bit k of the cells of `out` (nx, ny) whose centres are within radius + inflates[k] of (cx, cy) (one or
+    two inflates). Only a square patch around the circle is tested: beyond its own, a circle's test fails anyway."""
+    r0 = (radius + inflates[0]) * (radius + inflates[0])
+    r1 = (radius + inflates[-1]) * (radius + inflates[-1])
+    half = int(math.ceil(max(radius + inflates[0], radius + inflates[-1]) / cell)) + 1
+    bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
+    bits = np.uint8(3 if inflates.shape[0] == 2 else 1)
+    for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
+        dx = (ix + 0.5) * cell - cx
+        dx2, row = dx * dx, out[ix]
+        for iy in range(max(by - half, 0), min(by + half + 1, ny)):  # no branch: the loop vectorises
+            dy = (iy + 0.5) * cell - cy
+            d2 = dx2 + dy * dy
+            row[iy] |= (np.uint8(d2 < r0) | (np.uint8(d2 < r1) << 1)) & bits
+
+
+@jit
+def _level_costs(levels, value):
+    out = np.empty(levels.shape)
+    flat_l, flat_o = levels.ravel(), out.ravel()
+    for k in range(flat_l.shape[0]):
+        flat_o[k] = value[flat_l[k]]
+    return out
 
 
 def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float,
@@ -263,13 +288,17 @@ def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: 
     """Per layer and cell: j_blocked where blocked, j_margin in the margin band around obstacles, 0 elsewhere.
     A finite j_blocked (larger than any real path's cost) lets an agent that is already too close plan its
     way out instead of finding no path at all."""
-    return _cell_costs(blocked, blocked if margin is None else margin, margin is not None, float(j_margin), float(j_blocked))
+    return _cell_costs(blocked, blocked if margin is None else margin, _costs_by_level(j_margin if margin is not None else 0.0, j_blocked))
+
+
+def _costs_by_level(j_margin: float, j_blocked: float) -> np.ndarray:
+    """A cell's cost by 2 blocked + margin."""
+    return np.array([0.0, float(j_margin), float(j_blocked), float(j_blocked)])
 
 
 @jit
-def _cell_costs(blocked, margin, has_margin, j_margin, j_blocked):
+def _cell_costs(blocked, margin, value):
     out = np.empty(blocked.shape)
-    value = np.array([0.0, j_margin if has_margin else 0.0, j_blocked, j_blocked])  # by 2 blocked + margin
     flat_b, flat_m, flat_o = blocked.ravel().view(np.uint8), margin.ravel().view(np.uint8), out.ravel()
     for k in range(flat_b.shape[0]):  # a look-up, not a branch: 4x faster on real grids
         flat_o[k] = value[2 * flat_b[k] + flat_m[k]]

@@ -152,9 +152,8 @@ class Forecast:
         centers = self.obstacle_track(p.layers)
         radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
         pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
-        hard = costgrid.occupancy(self.grid, centers, radii, pad + hard_margin)
-        soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
-        return costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
+        return costgrid.obstacle_costs(self.grid, centers, radii, pad + hard_margin, pad + p.plan_margin, p.j_margin,
+                                       costgrid.BLOCKED)
 
     def grid_graph(self) -> costgrid.GridGraph | None:
         """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""

@@ -61,6 +61,10 @@ def occupancy(grid, centers, radii, inflate):
     return blocked
 
 
+def obstacle_costs(grid, centers, radii, hard, soft, j_margin, j_blocked=INF):
+    return cell_costs(occupancy(grid, centers, radii, hard), occupancy(grid, centers, radii, soft), j_margin, j_blocked)
+
+
 def shifted_min(a):
     out = np.full_like(a, INF)
     np.minimum(out[..., 1:, :], a[..., :-1, :], out=out[..., 1:, :])

@@ -53,6 +53,7 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
         assert same(soft, ref.occupancy(grid, centers, radii, 0.4))
         cost = cg.cell_costs(hard, soft, 2.0, cg.BLOCKED)
         assert same(cost, ref.cell_costs(hard, soft, 2.0, cg.BLOCKED))
+        assert same(cg.obstacle_costs(grid, centers, radii, 0.25, 0.4, 2.0, cg.BLOCKED), cost)  # both in one pass
         assert same(cg.cell_costs(hard), ref.cell_costs(hard)) and same(cg.cell_costs(soft, None, 3.0, 7.0), ref.cell_costs(soft, None, 3.0, 7.0))
         free = cost[-1] < cg.BLOCKED
         seeds = np.zeros_like(free)
@@ -250,7 +251,7 @@ def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
 
 
 REFERENCE = {  # where the hot path looks each function up, and the reference to swap in
-    (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
+    (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (cg, "obstacle_costs"): ref.obstacle_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
     (world_sim, "step"): ref.step, (world_sim, "bounce"): ref.bounce, (hunter, "obstacle_tracks"): ref.obstacle_tracks,
