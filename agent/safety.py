@@ -511,24 +511,61 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
 def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, base, radii, row, radius, width, height):
     """For every maneuver's trajectory pos[h, u] (S, 2): its least surface clearance beyond `radius` to the
     moving obstacles (tracks (S, Mm, 2)), the static ones, the other agents braking (base (N, S + 1, 2)) and
-    the walls. A minimum is exact in any order; a circle too far to lower it is passed without its hypot."""
+    the walls. A minimum is exact in any order: the walls first, then every circle whose box (of its centres
+    over the samples) comes near enough the trajectory's box to lower it, sample by sample; a sample too far
+    to lower it is passed without its hypot."""
     holds, inputs, samples = pos.shape[0], pos.shape[1], pos.shape[2]
+    moving_box = np.empty((moving_radii.shape[0], 4))
+    for k in range(moving_radii.shape[0]):
+        moving_box[k] = _box_of(tracks[:samples, k])
+    agent_box = np.empty((radii.shape[0], 4))
+    for k in range(radii.shape[0]):
+        agent_box[k] = _box_of(base[k, :samples])
     margin = np.empty((holds, inputs))
     for h in range(holds):
         for u in range(inputs):
             least = np.inf
             for s in range(samples):
                 x, y = pos[h, u, s, 0], pos[h, u, s, 1]
-                for k in range(moving_radii.shape[0]):
-                    least = _gap(x - tracks[s, k, 0], y - tracks[s, k, 1], moving_radii[k], radius, least)
-                for k in range(static_radii.shape[0]):
-                    least = _gap(x - static_centers[k, 0], y - static_centers[k, 1], static_radii[k], radius, least)
-                for k in range(radii.shape[0]):
-                    if k != row:
-                        least = _gap(x - base[k, s, 0], y - base[k, s, 1], radii[k], radius, least)
                 least = min(least, x - radius, (width - x) - radius, y - radius, (height - y) - radius)
+            x0, x1, y0, y1 = _box_of(pos[h, u])
+            for k in range(moving_radii.shape[0]):
+                if _near(x0, x1, y0, y1, moving_box[k], moving_radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - tracks[s, k, 0], pos[h, u, s, 1] - tracks[s, k, 1], moving_radii[k], radius, least)
+            for k in range(static_radii.shape[0]):
+                cx, cy = static_centers[k, 0], static_centers[k, 1]
+                if _near(x0, x1, y0, y1, np.array([cx, cx, cy, cy]), static_radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - cx, pos[h, u, s, 1] - cy, static_radii[k], radius, least)
+            for k in range(radii.shape[0]):
+                if k != row and _near(x0, x1, y0, y1, agent_box[k], radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - base[k, s, 0], pos[h, u, s, 1] - base[k, s, 1], radii[k], radius, least)
             margin[h, u] = least
     return margin
+
+
+@jit
+def _box_of(points):
+    """(x0, x1, y0, y1) of points (S, 2)."""
+    x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf
+    for s in range(points.shape[0]):
+        x0, x1 = min(x0, points[s, 0]), max(x1, points[s, 0])
+        y0, y1 = min(y0, points[s, 1]), max(y1, points[s, 1])
+    return np.array([x0, x1, y0, y1])
+
+
+@inline
+def _near(x0, x1, y0, y1, box, bound):
+    """False only if every point of the first box is farther than `bound` from every point of `box` (with a
+    margin for rounding): then no sample pair can lower the minimum."""
+    if not (1e-6 < bound < np.inf):
+        return True
+    gx = max(0.0, box[0] - x1, x0 - box[1])
+    gy = max(0.0, box[2] - y1, y0 - box[3])
+    far = 1.001 * bound + 1e-9
+    return gx * gx + gy * gy <= far * far
 
 
 @inline
