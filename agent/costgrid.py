@@ -19,12 +19,13 @@ whole-array numpy transcription they are pinned to, bit for bit (tests/test_kern
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from agent.kernels import inline, jit
+from agent.kernels import floats, inline, jit
 
 INF = np.inf
 BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: above any real path
@@ -34,10 +35,14 @@ DIAGONALS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
 SQRT2 = float(np.sqrt(2.0))
 
 
+ACTIONS_8 = np.vstack([ACTIONS, DIAGONALS])
+
+
 def actions(connectivity: int = 4) -> np.ndarray:
-    return ACTIONS if connectivity == 4 else np.vstack([ACTIONS, DIAGONALS])
+    return ACTIONS if connectivity == 4 else ACTIONS_8
 
 
+@functools.lru_cache(maxsize=16)
 def action_costs(connectivity: int, j_t: float, j_s: float) -> np.ndarray:
     """eq. 27, with a diagonal step costing sqrt(2) j_s + j_t."""
     c = [j_t] + [j_s + j_t] * 4
@@ -52,7 +57,7 @@ class Grid:
     height: float
     cell: float
 
-    @property
+    @functools.cached_property
     def shape(self) -> tuple[int, int]:
         return (int(math.ceil(self.width / self.cell - 1e-9)), int(math.ceil(self.height / self.cell - 1e-9)))
 
@@ -70,11 +75,6 @@ class Grid:
         return (np.arange(nx) + 0.5) * self.cell, (np.arange(ny) + 0.5) * self.cell
 
 
-def _floats(a) -> np.ndarray:
-    """A kernel's array argument: C-contiguous float64 (one compiled version, no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
 def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float) -> np.ndarray:
     """Blocked cells (L, nx, ny) for circles at `centers` (L, M, 2) (one row per layer) of `radii` (M,),
     each grown by `inflate`; plus a band of `inflate` along the walls.
@@ -82,86 +82,113 @@ def occupancy(grid: Grid, centers: np.ndarray, radii: np.ndarray, inflate: float
     Only a square patch around each circle is tested, so the cost is L * M * patch, not L * M * cells, and a
     circle that stays put is tested in one layer only.
     """
-    nx, ny = grid.shape
-    return _occupancy(_floats(centers), _floats(radii), float(inflate), float(grid.cell), float(grid.width),
-                      float(grid.height), nx, ny)
+    return _levels(floats(centers), floats(radii), np.array([float(inflate)]), float(grid.cell), float(grid.width),
+                   float(grid.height), *grid.shape).view(np.bool_)
+
+
+def obstacle_costs(grid: Grid, centers: np.ndarray, radii: np.ndarray, hard: float, soft: float, j_margin: float,
+                   j_blocked: float = INF) -> np.ndarray:
+    """cell_costs(occupancy(.., hard), occupancy(.., soft), j_margin, j_blocked), in one pass over the patches."""
+    levels = _levels(floats(centers), floats(radii), np.array([float(soft), float(hard)]), float(grid.cell),
+                     float(grid.width), float(grid.height), *grid.shape)
+    return _level_costs(levels, _costs_by_level(j_margin, j_blocked))
 
 
 @jit
-def _occupancy(centers, radii, inflate, cell, width, height, nx, ny):
+def _levels(centers, radii, inflates, cell, width, height, nx, ny):
+    """Per layer and cell, bit k set where `occupancy` with inflates[k] blocks it."""
     layers = centers.shape[0]
-    blocked = np.zeros((layers, nx, ny), dtype=np.bool_)
-    for ix in range(nx):  # the walls
-        x = (ix + 0.5) * cell
-        for iy in range(ny):
-            y = (iy + 0.5) * cell
-            if x < inflate or x > width - inflate or y < inflate or y > height - inflate:
-                blocked[:, ix, iy] = True
-    still_cells = np.zeros((nx, ny), dtype=np.bool_)
-    any_still = False
+    fixed = np.zeros((nx, ny), dtype=np.uint8)  # what every layer has: the walls and the circles that stay put
+    for k in range(inflates.shape[0]):
+        inflate, bit = inflates[k], np.uint8(1 << k)
+        for ix in range(nx):
+            x = (ix + 0.5) * cell
+            for iy in range(ny):
+                y = (iy + 0.5) * cell
+                if x < inflate or x > width - inflate or y < inflate or y > height - inflate:
+                    fixed[ix, iy] |= bit
+    still = np.ones(centers.shape[1], dtype=np.bool_)
     for m in range(centers.shape[1]):
-        still = layers > 1
+        still[m] = layers > 1
         for n in range(1, layers):
             if centers[n, m, 0] != centers[0, m, 0] or centers[n, m, 1] != centers[0, m, 1]:
-                still = False
+                still[m] = False
                 break
-        any_still |= still
-        reach = radii[m] + inflate
-        r2 = reach * reach
-        half = int(math.ceil(reach / cell)) + 1
-        for n in range(1 if still else layers):
-            out = still_cells if still else blocked[n]
-            cx, cy = centers[n, m, 0], centers[n, m, 1]
-            bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
-            for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
-                dx = (ix + 0.5) * cell - cx
-                dx2, row = dx * dx, out[ix]
-                for iy in range(max(by - half, 0), min(by + half + 1, ny)):
-                    dy = (iy + 0.5) * cell - cy
-                    row[iy] |= dx2 + dy * dy < r2  # no branch: the loop vectorises
-    if any_still:  # a circle at the same place in every layer was tested once: mark it in all
-        for ix in range(nx):
-            for iy in range(ny):
-                if still_cells[ix, iy]:
-                    blocked[:, ix, iy] = True
-    return blocked
+        if still[m]:  # tested in one layer only
+            _stamp(fixed, centers[0, m, 0], centers[0, m, 1], radii[m], inflates, cell, nx, ny)
+    levels = np.empty((layers, nx, ny), dtype=np.uint8)
+    for n in range(layers):
+        levels[n] = fixed
+        for m in range(centers.shape[1]):
+            if not still[m]:
+                _stamp(levels[n], centers[n, m, 0], centers[n, m, 1], radii[m], inflates, cell, nx, ny)
+    return levels
 
 
-def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float) -> np.ndarray:
+@jit
+def _stamp(out, cx, cy, radius, inflates, cell, nx, ny):
+    """Set bit k of the cells of `out` (nx, ny) whose centres are within radius + inflates[k] of (cx, cy) (one or
+    two inflates). Only a square patch around the circle is tested: beyond its own, a circle's test fails anyway."""
+    r0 = (radius + inflates[0]) * (radius + inflates[0])
+    r1 = (radius + inflates[-1]) * (radius + inflates[-1])
+    half = int(math.ceil(max(radius + inflates[0], radius + inflates[-1]) / cell)) + 1
+    bx, by = int(math.floor(cx / cell)), int(math.floor(cy / cell))
+    bits = np.uint8(3 if inflates.shape[0] == 2 else 1)
+    for ix in range(max(bx - half, 0), min(bx + half + 1, nx)):
+        dx = (ix + 0.5) * cell - cx
+        dx2, row = dx * dx, out[ix]
+        for iy in range(max(by - half, 0), min(by + half + 1, ny)):  # no branch: the loop vectorises
+            dy = (iy + 0.5) * cell - cy
+            d2 = dx2 + dy * dy
+            row[iy] |= (np.uint8(d2 < r0) | (np.uint8(d2 < r1) << 1)) & bits
+
+
+@jit
+def _level_costs(levels, value):
+    out = np.empty(levels.shape)
+    flat_l, flat_o = levels.ravel(), out.ravel()
+    for k in range(flat_l.shape[0]):
+        flat_o[k] = value[flat_l[k]]
+    return out
+
+
+def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float,
+                       near: tuple[int, int, int] | None = None) -> np.ndarray:
     """Cost-to-seeds through free cells (seeds count as free) with 8-connected steps weighted w_axis and
     w_diag: Dijkstra on the grid, its priority queue two first-in-first-out queues (one per step weight:
     cells leave in order of cost, so each queue is sorted by itself). Every correct Dijkstra gives the same
     floating-point sums (a cell's is its cheapest settled neighbour's plus one step): scipy's on the grid
-    graph too, to the bit."""
-    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag))
+    graph too, to the bit. `near` (x, y, r): only the cells within r of cell (x, y) along each axis are needed;
+    the search stops once they are all settled (their costs are final then), the others left too high."""
+    sx, sy, radius = (-1, -1, -1) if near is None else near
+    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag), int(sx), int(sy), int(radius))
 
 
 @jit
 def _padded(mask):
     """mask (nx, ny) flattened with a border of False cells around it: neighbours need no bounds checks."""
     nx, ny = mask.shape
-    out = np.zeros((nx + 2) * (ny + 2), dtype=np.bool_)
-    for x in range(nx):
-        for y in range(ny):
-            out[(x + 1) * (ny + 2) + y + 1] = mask[x, y]
-    return out
+    out = np.zeros((nx + 2, ny + 2), dtype=np.bool_)
+    out[1:-1, 1:-1] = mask
+    return out.ravel()
 
 
 @jit
 def _unpadded(flat, nx, ny):
-    out = np.empty((nx, ny))
-    for x in range(nx):
-        for y in range(ny):
-            out[x, y] = flat[(x + 1) * (ny + 2) + y + 1]
-    return out
+    return flat.reshape((nx + 2, ny + 2))[1:-1, 1:-1].copy()
 
 
 @jit
-def _dijkstra(passable, seeds, w_axis, w_diag):
+def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
     nx, ny = passable.shape
     row = ny + 2
-    axis_steps = np.array([row, -row, 1, -1])
-    diag_steps = np.array([row + 1, row - 1, -row + 1, -row - 1])
+    x0, x1, y0, y1 = max(sx - radius, 0), min(sx + radius + 1, nx), max(sy - radius, 0), min(sy + radius + 1, ny)
+    wanted = 0  # the passable cells near (sx, sy), if only they are needed
+    if sx >= 0:
+        for x in range(x0, x1):
+            for y in range(y0, y1):
+                wanted += passable[x, y]
+    steps = np.array([row, -row, 1, -1, row + 1, row - 1, -row + 1, -row - 1])  # the axes, then the diagonals
     open_ = _padded(passable)
     dist = np.full(open_.shape[0], np.inf)
     seed_cells = np.flatnonzero(_padded(seeds))
@@ -186,21 +213,29 @@ def _dijkstra(passable, seeds, w_axis, w_diag):
         if d > dist[c] or not open_[c]:  # already settled at a lower cost (or a seed settled twice)
             continue
         open_[c] = False
-        a_tail = _relax(c, d + w_axis, axis_steps, open_, dist, axis_key, axis_cell, a_tail)
-        d_tail = _relax(c, d + w_diag, diag_steps, open_, dist, diag_key, diag_cell, d_tail)
+        if sx >= 0:
+            x, y = c // row - 1, c % row - 1
+            if x0 <= x < x1 and y0 <= y < y1:
+                wanted -= 1
+                if wanted == 0:
+                    break
+        # offer the step's cost to the open neighbours; the improved ones join their step's queue (written out,
+        # not a helper: arrays passed to a helper per cell cost their reference counting, a sixth of the search)
+        cost = d + w_axis
+        for k in range(4):
+            n = c + steps[k]
+            if open_[n] and cost < dist[n]:
+                dist[n] = cost
+                axis_key[a_tail], axis_cell[a_tail] = cost, n
+                a_tail += 1
+        cost = d + w_diag
+        for k in range(4, 8):
+            n = c + steps[k]
+            if open_[n] and cost < dist[n]:
+                dist[n] = cost
+                diag_key[d_tail], diag_cell[d_tail] = cost, n
+                d_tail += 1
     return _unpadded(dist, nx, ny)
-
-
-@inline
-def _relax(c, cost, steps, open_, dist, keys, cells, tail):
-    """Offer `cost` to c's open neighbours along `steps`; the improved ones join the queue. Returns its tail."""
-    for k in range(steps.shape[0]):
-        n = c + steps[k]
-        if open_[n] and cost < dist[n]:
-            dist[n] = cost
-            keys[tail], cells[tail] = cost, n
-            tail += 1
-    return tail
 
 
 class GridGraph:
@@ -210,9 +245,10 @@ class GridGraph:
     def __init__(self, free: np.ndarray, w_axis: float, w_diag: float) -> None:
         self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
 
-    def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None) -> np.ndarray:
+    def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None,
+                  near: tuple[int, int, int] | None = None) -> np.ndarray:
         free = self.free if removed is None else self.free & ~removed
-        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag)
+        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag, near)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -252,13 +288,17 @@ def cell_costs(blocked: np.ndarray, margin: np.ndarray | None = None, j_margin: 
     """Per layer and cell: j_blocked where blocked, j_margin in the margin band around obstacles, 0 elsewhere.
     A finite j_blocked (larger than any real path's cost) lets an agent that is already too close plan its
     way out instead of finding no path at all."""
-    return _cell_costs(blocked, blocked if margin is None else margin, margin is not None, float(j_margin), float(j_blocked))
+    return _cell_costs(blocked, blocked if margin is None else margin, _costs_by_level(j_margin if margin is not None else 0.0, j_blocked))
+
+
+def _costs_by_level(j_margin: float, j_blocked: float) -> np.ndarray:
+    """A cell's cost by 2 blocked + margin."""
+    return np.array([0.0, float(j_margin), float(j_blocked), float(j_blocked)])
 
 
 @jit
-def _cell_costs(blocked, margin, has_margin, j_margin, j_blocked):
+def _cell_costs(blocked, margin, value):
     out = np.empty(blocked.shape)
-    value = np.array([0.0, j_margin if has_margin else 0.0, j_blocked, j_blocked])  # by 2 blocked + margin
     flat_b, flat_m, flat_o = blocked.ravel().view(np.uint8), margin.ravel().view(np.uint8), out.ravel()
     for k in range(flat_b.shape[0]):  # a look-up, not a branch: 4x faster on real grids
         flat_o[k] = value[2 * flat_b[k] + flat_m[k]]
@@ -266,48 +306,64 @@ def _cell_costs(blocked, margin, has_margin, j_margin, j_blocked):
 
 
 def backward(j_final: np.ndarray, cost: np.ndarray, j_t: float, j_s: float, connectivity: int = 4,
-             reserved: np.ndarray | None = None) -> np.ndarray:
+             reserved: np.ndarray | None = None, start: np.ndarray | None = None) -> np.ndarray:
     """Eq. 28 from the last layer back to the first, each visited (layer, cell) adding its cell cost:
     J(t_n, c) = cost(t_n, c) + min_a J(t_{n+1}, c + a) + j_a. Returns J (L, nx, ny).
 
     `reserved` (L, nx, ny), for one agent's plan: cells booked by better-ranked agents are infinite, and
-    layer 0 costs nothing (the agent is where it is)."""
+    layer 0 costs nothing (the agent is where it is). `start` (a cell), for the forward search from it: only
+    the cells it can reach by layer n (n cells along each axis) are computed, the same numbers, and the others
+    are left infinite: a tenth of the work with the default 16 layers."""
     mine = reserved is not None
-    return _backward(_floats(j_final), _floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
-                     float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8)
+    sx, sy = (-1, -1) if start is None else (int(start[0]), int(start[1]))
+    return _backward(floats(j_final), floats(cost), reserved if mine else np.zeros((0, 0, 0), dtype=bool), mine,
+                     float(j_t), float(j_s + j_t), float(SQRT2 * j_s + j_t), connectivity == 8, sx, sy)
 
 
 @jit
-def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal):
+def _backward(j_final, cost, reserved, mine, j_stay, j_axis, j_diag, diagonal, sx, sy):
     layers, nx, ny = cost.shape
-    j = np.empty(cost.shape)
+    cone = sx >= 0
+    j = np.full(cost.shape, np.inf) if cone else np.empty(cost.shape)
     nxt = np.full((nx + 2, ny + 2), np.inf)  # layer n + 1 with a border of inf: off-grid moves cost inf
     own = np.empty((nx, ny))  # one agent's plan: layer n's costs with the reservations
     for n in range(layers - 1, -1, -1):
+        x0, x1, y0, y1 = _box(cone, sx, sy, n, nx, ny)
         here = cost[n]
         if mine:
-            for x in range(nx):
-                for y in range(ny):
+            for x in range(x0, x1):
+                for y in range(y0, y1):
                     own[x, y] = 0.0 if n == 0 else (np.inf if reserved[n, x, y] else here[x, y])
             here = own
         if n == layers - 1:
-            j[n] = j_final + here
+            for x in range(x0, x1):
+                for y in range(y0, y1):
+                    j[n, x, y] = j_final[x, y] + here[x, y]
             continue
-        nxt[1:-1, 1:-1] = j[n + 1]
+        b0, b1, c0, c1 = _box(cone, sx, sy, n + 1, nx, ny)  # every neighbour of layer n's cells
+        nxt[b0 + 1 : b1 + 1, c0 + 1 : c1 + 1] = j[n + 1, b0:b1, c0:c1]
         # the cheapest neighbour, then its step cost: min(a + c, b + c) = min(a, b) + c in floating point too
         if diagonal:
-            for x in range(1, nx + 1):
-                for y in range(1, ny + 1):
+            for x in range(x0 + 1, x1 + 1):
+                for y in range(y0 + 1, y1 + 1):
                     axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
                     diag = _min(_min(nxt[x - 1, y - 1], nxt[x - 1, y + 1]), _min(nxt[x + 1, y - 1], nxt[x + 1, y + 1]))
                     best = _min(_min(nxt[x, y] + j_stay, axis + j_axis), diag + j_diag)
                     j[n, x - 1, y - 1] = best + here[x - 1, y - 1]
         else:
-            for x in range(1, nx + 1):
-                for y in range(1, ny + 1):
+            for x in range(x0 + 1, x1 + 1):
+                for y in range(y0 + 1, y1 + 1):
                     axis = _min(_min(nxt[x - 1, y], nxt[x + 1, y]), _min(nxt[x, y - 1], nxt[x, y + 1]))
                     j[n, x - 1, y - 1] = _min(nxt[x, y] + j_stay, axis + j_axis) + here[x - 1, y - 1]
     return j
+
+
+@inline
+def _box(cone, sx, sy, n, nx, ny):
+    """The cells (x0..x1-1, y0..y1-1) computed in layer n: within n of the start, or all."""
+    if cone:
+        return max(sx - n, 0), min(sx + n + 1, nx), max(sy - n, 0), min(sy + n + 1, ny)
+    return 0, nx, 0, ny
 
 
 @inline
@@ -316,15 +372,17 @@ def _min(a, b):
 
 
 def final_layer(
-    free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None
+    free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None,
+    near: tuple[int, int, int] | None = None,
 ) -> np.ndarray:
     """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs. With
-    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed."""
+    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed.
+    `near`: only the cells there are needed (`weighted_wavefront`)."""
     if connectivity == 4:
         return wavefront(free, goal) * (j_s + j_t)
     if graph is not None:
-        return graph.distances(goal, graph.free & ~free)
-    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
+        return graph.distances(goal, graph.free & ~free, near)
+    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t, near)
 
 
 def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0, connectivity: int = 4) -> np.ndarray:

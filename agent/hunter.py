@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import costgrid, formation, planner
-from agent.avoidance import Surroundings, beta_input, surface_distances
+from agent.avoidance import Surroundings, beta_input, comes_within
 from agent.dynamics import acceleration_to_setpoint, obstacle_tracks
 from agent.encircle import EncirclementLaw, assign_slots, encirclement_inputs, predict_encirclement, slot_angles
 from agent.limits import limit_one
@@ -60,6 +60,9 @@ class Forecast:
     _safety: SafetyScene | None = field(default=None, repr=False)
     _track: np.ndarray | None = field(default=None, repr=False)
     _settled: np.ndarray | None = field(default=None, repr=False)
+    _grid: costgrid.Grid | None = field(default=None, repr=False)
+    _slots: dict = field(default_factory=dict, repr=False)  # by time: every row's place on the ring
+    _cells: dict = field(default_factory=dict, repr=False)  # by row: its predicted path's cells
 
     @staticmethod
     def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
@@ -122,7 +125,9 @@ class Forecast:
 
     @property
     def grid(self) -> costgrid.Grid:
-        return costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
+        if self._grid is None:
+            self._grid = costgrid.Grid(self.world.arena[0], self.world.arena[1], self.params.cell)
+        return self._grid
 
     def cell_costs(self, rescue: bool = False) -> np.ndarray:
         """Per planner layer and cell (L, nx, ny): BLOCKED where the agent would touch an obstacle, `j_margin`
@@ -147,9 +152,8 @@ class Forecast:
         centers = self.obstacle_track(p.layers)
         radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
         pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
-        hard = costgrid.occupancy(self.grid, centers, radii, pad + hard_margin)
-        soft = costgrid.occupancy(self.grid, centers, radii, pad + p.plan_margin)
-        return costgrid.cell_costs(hard, soft, p.j_margin, costgrid.BLOCKED)
+        return costgrid.obstacle_costs(self.grid, centers, radii, pad + hard_margin, pad + p.plan_margin, p.j_margin,
+                                       costgrid.BLOCKED)
 
     def grid_graph(self) -> costgrid.GridGraph | None:
         """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""
@@ -170,10 +174,14 @@ class Forecast:
         return int(ix), int(iy)
 
     def slots(self, t: float = 0.0) -> np.ndarray:
-        """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity."""
-        w = self.world
-        ring = np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
-        return w.target_position + t * w.target_velocity + w.ring.radius * ring
+        """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity
+        (computed once per world state and time: every planner's goal asks)."""
+        if t not in self._slots:
+            w = self.world
+            ring = np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
+            self._slots[t] = w.target_position + t * w.target_velocity + w.ring.radius * ring
+            self._slots[t].setflags(write=False)
+        return self._slots[t]
 
     def slot(self, row: int, t: float = 0.0) -> np.ndarray:
         """The agent's place on the ring at time t."""
@@ -189,8 +197,12 @@ class Forecast:
         return self._settled
 
     def layer_cells(self, row: int) -> np.ndarray:
-        """Agent row's predicted encirclement path as grid cells at the planner layers."""
-        return self.grid.cell_of(self.predicted(self.params.layers)[:, row])
+        """Agent row's predicted encirclement path as grid cells at the planner layers (computed once per world
+        state: every planner derives the others' paths)."""
+        if row not in self._cells:
+            self._cells[row] = self.grid.cell_of(self.predicted(self.params.layers)[:, row])
+            self._cells[row].setflags(write=False)
+        return self._cells[row]
 
     def agent_cells(self, agent_id: int) -> np.ndarray | None:
         """`layer_cells` by agent id; None for an agent not in this world state."""
@@ -210,13 +222,12 @@ class Forecast:
         layers = int(round(window / p.dt_plan)) + 1
         pred = self.predicted(layers)
         own = pred[:, row]
-        gaps = surface_distances(own, self.obstacle_track(layers), w.obstacle_radii, w.arena)
-        if np.any(gaps < w.agent_radii[row] + p.predict_gap):
+        limit = w.agent_radii[row] + p.predict_gap
+        if comes_within(own, self.obstacle_track(layers), w.obstacle_radii, limit, w.arena):
             return True
         others = (w.agent_ids < w.agent_ids[row]) | self.settled()
         others[row] = False
-        d = np.linalg.norm(pred[:, others] - own[:, None], axis=-1) - w.agent_radii[others]
-        return bool(np.any(d < w.agent_radii[row] + p.predict_gap))
+        return comes_within(own, pred, w.agent_radii, limit, None, others)
 
 
 class ForecastCache:
@@ -284,13 +295,13 @@ class Hunter:
         p = self.params
         state = world.agent_states[row]
         others = np.arange(len(world.agent_ids)) != row
-        is_agent = np.arange(len(world.obstacle_radii) + int(others.sum())) >= len(world.obstacle_radii)
+        mates, m = world.agent_states[others], len(world.obstacle_radii)
         near = Surroundings(
             world.agent_radii[row],
-            np.vstack([world.obstacle_positions, world.agent_states[others, 0:2]]),
+            np.concatenate([world.obstacle_positions, mates[:, 0:2]]),
             np.concatenate([world.obstacle_radii, world.agent_radii[others]]),
-            np.vstack([world.obstacle_velocities, world.agent_states[others, 2:4]]),
-            world.arena, is_agent,
+            np.concatenate([world.obstacle_velocities, mates[:, 2:4]]),
+            world.arena, np.arange(m + len(mates)) >= m,
         )
         u_beta, active = beta_input(state[0:2], state[2:4], near, p.beta, p.a_max if p.beta_closing else 0.0, p.alpha)
         if active and p.beta_mode == "replace":

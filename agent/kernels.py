@@ -17,6 +17,11 @@ jit = numba.njit(cache=True, error_model="numpy")
 inline = numba.njit(inline="always", error_model="numpy")  # a helper of kernels, compiled into each caller
 
 
+def floats(a) -> np.ndarray:
+    """A kernel's array argument: C-contiguous float64 (one compiled version, no copy when it already is)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 @jit
 def matmul(a, b):
     """a @ b for 2-D arrays, by the BLAS call numpy's matmul makes, so with numpy's bits: a matrix-vector
@@ -25,3 +30,16 @@ def matmul(a, b):
     if a.shape[0] == 1:
         return np.dot(a[0], b).reshape((1, b.shape[1]))
     return np.dot(a, b)
+
+
+@inline
+def matvec(a, x):
+    """a @ x for a 2-D a and a vector x, with numpy's bits: numpy's matmul takes a single row's dot product by
+    its own loop (a sum from 0, in order) and more rows to BLAS's gemv (which fuses multiply-adds), here by
+    the same call."""
+    if a.shape[0] == 1:
+        s = 0.0
+        for k in range(a.shape[1]):
+            s += a[0, k] * x[k]
+        return np.full(1, s)
+    return np.dot(np.ascontiguousarray(a), np.ascontiguousarray(x))

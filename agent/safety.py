@@ -31,6 +31,7 @@ import numpy as np
 import quadprog
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
+from agent.kernels import floats, inline, jit, matvec
 
 POLYGON_SIDES = 16  # the attitude-limit disc as the inscribed polygon: every vertex on the circle
 SPEED_CAP = 1.75  # m/s, kept by the layer whatever the nominal input: braking from it needs k v < the attitude limit
@@ -128,9 +129,9 @@ class SafetyScene:
         rows, self.m = braking_rows(drone.dt, drone.alpha, params.brake_gain, steps)
         axes = agent_states.reshape(-1, 3, 2)  # (N, [p, v, a], [x, y])
         self.axes = axes
-        self.base = np.einsum("sj,njd->nsd", rows, axes)  # (N, steps + 1, 2)
+        self.base = _combined(rows, floats(axes))  # (N, steps + 1, 2)
         fx, fu = discrete_model(drone.dt, drone.alpha)
-        self.v_next, self.g_v = np.einsum("j,njd->nd", fx[2, [0, 2, 4]], axes), fu[2, 0]  # next velocity at u = 0, and per unit u
+        self.v_next, self.g_v = _combined(fx[2:3, [0, 2, 4]], floats(axes))[:, 0], fu[2, 0]  # next velocity at u = 0, and per unit u
         self.u_brake = -params.brake_gain * agent_states[:, 2:4]
         self.radii = agent_radii
         moving = np.hypot(obstacle_velocities[:, 0], obstacle_velocities[:, 1]) > 0 if len(obstacle_radii) else np.zeros(0, bool)
@@ -139,7 +140,18 @@ class SafetyScene:
         self.moving_index = np.flatnonzero(moving)  # each moving obstacle's index in the world state
         if tracks is None:
             tracks = obstacle_tracks(obstacle_positions, obstacle_velocities, obstacle_radii, arena, steps, drone.dt)
-        self.moving_tracks = tracks[1 : steps + 1, moving]  # (steps, Mm, 2) at the samples' times
+        self.moving_tracks = np.ascontiguousarray(tracks[1 : steps + 1, moving])  # (steps, Mm, 2) at the samples' times
+
+
+@jit
+def _combined(rows, axes):
+    """out[n, s] = rows[s] . axes[n] (rows (S, 3), axes (N, 3, 2)), summed in order as np.einsum does."""
+    out = np.empty((axes.shape[0], rows.shape[0], 2))
+    for n in range(axes.shape[0]):
+        for s in range(rows.shape[0]):
+            for d in range(2):
+                out[n, s, d] = rows[s, 0] * axes[n, 0, d] + rows[s, 1] * axes[n, 1, d] + rows[s, 2] * axes[n, 2, d]
+    return out
 
 
 @dataclass
@@ -169,56 +181,86 @@ class Constraints:
         return float(np.max(self.scale * (self.asked - self.a @ u), initial=0.0))
 
 
-def _outside(points: np.ndarray, others: np.ndarray, need: np.ndarray, m: np.ndarray, u_brake: np.ndarray,
-             share: float, reach: float) -> Constraints:
-    """Keep `points` (K, S, 2) = B_s at least `need` (K, 1) from `others` (K, S, 2) with the tangent half-plane
-    at B_s, this agent taking `share` of it: n . u >= n . u_b + share (need - |B_s - other|) / m_s. Only rows
-    some input could violate are kept; a row already violated when braking asks only to get no closer."""
-    d = points - others
-    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
-    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
-    keep = deficit > -m[None, :] * reach
-    if not keep.any():
-        return Constraints.empty()
-    n = d[keep] / dist[keep][:, None]
-    rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
-    return Constraints(n, np.minimum(rhs, n @ u_brake))
-
-
 def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
-    """Walls, static obstacles and the other agents, for agent `row`."""
+    """Walls, static obstacles and the other agents, for agent `row`: every sample of the braking trajectory
+    outside each of them, by the tangent half-plane at it, n . u >= n . u_b + share (need - |B_s - other|) / m_s
+    (this agent taking `pair_share` of what a pair of agents needs); then the speed envelope; then the walls,
+    exactly linear. Only rows some admissible input could violate are kept; a row already violated when braking
+    asks only to get no closer (its b is at most n . u_b)."""
     p, d = scene.params, scene.drone
-    base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
-    reach = d.a_max + float(np.hypot(*ub))  # the most any admissible input differs from braking
-    out = []
-    if len(scene.static_radii):
-        centers = np.broadcast_to(scene.static_centers[:, None, :], (len(scene.static_radii),) + base.shape)
-        need = (scene.static_radii + r + p.safety_gap)[:, None]
-        out.append(_outside(np.broadcast_to(base, centers.shape), centers, need, m, ub, 1.0, reach))
-    others = np.arange(len(scene.radii)) != row
-    if others.any():
-        theirs = scene.base[others]
-        need = (scene.radii[others] + r + p.safety_gap)[:, None]
-        out.append(_outside(np.broadcast_to(base, theirs.shape), theirs, need, m, ub, p.pair_share, reach))
-    normals, inner = input_polygon()  # the speed envelope: braking never needs more than the attitude limit
-    speed_room = SPEED_CAP * inner - normals @ scene.v_next[row]
-    binds = speed_room < scene.g_v * d.a_max
-    if binds.any():  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP (and never asking more than braking)
-        rows = -normals[binds]
-        rhs = -speed_room[binds] / scene.g_v
-        out.append(Constraints(rows, np.minimum(rhs, rows @ ub)))
-    w, h = scene.arena
-    lo, hi = r + p.safety_gap, np.array([w, h]) - r - p.safety_gap
-    for axis in (0, 1):  # walls: x >= lo, x <= w - lo (and y), exactly linear
-        for sign, bound in ((1.0, lo), (-1.0, hi[axis])):
-            deficit = sign * (bound - base[:, axis])
-            keep = deficit > -m * reach
-            if keep.any():
-                n = np.zeros((int(keep.sum()), 2))
-                n[:, axis] = sign
-                rhs = sign * ub[axis] + deficit[keep] / m[keep]
-                out.append(Constraints(n, np.minimum(rhs, sign * ub[axis])))
-    return Constraints.joined(out)
+    normals, inner = input_polygon()
+    a, b = _hard_rows(scene.base, scene.m, scene.u_brake, scene.radii, row, scene.static_centers, scene.static_radii,
+                      scene.v_next, float(scene.g_v), normals, inner, d.a_max, p.safety_gap, p.pair_share, SPEED_CAP,
+                      float(scene.arena[0]), float(scene.arena[1]))
+    return Constraints(a, b)
+
+
+@jit
+def _hard_rows(base, m, u_brake, radii, row, static_centers, static_radii, v_next, g_v, normals, inner, a_max, gap,
+               share, cap, width, height):
+    samples = m.shape[0]
+    own, ub, r = base[row], u_brake[row], radii[row]
+    reach = a_max + np.hypot(ub[0], ub[1])  # the most any admissible input differs from braking
+    size = (static_radii.shape[0] + radii.shape[0] + 3) * samples + normals.shape[0]
+    a, b = np.empty((size, 2)), np.empty(size)
+    k = 0
+    for j in range(static_radii.shape[0]):  # static obstacles, then the other agents: circles, sample by sample
+        need = static_radii[j] + r + gap
+        for s in range(samples):
+            kept, a[k, 0], a[k, 1], b[k] = _outside(own[s, 0] - static_centers[j, 0], own[s, 1] - static_centers[j, 1], need, 1.0, m[s], reach)
+            k += kept
+    _toward(a, b, 0, k, ub)
+    first = k
+    for j in range(radii.shape[0]):
+        if j != row:
+            need = radii[j] + r + gap
+            for s in range(samples):
+                kept, a[k, 0], a[k, 1], b[k] = _outside(own[s, 0] - base[j, s, 0], own[s, 1] - base[j, s, 1], need, share, m[s], reach)
+                k += kept
+    _toward(a, b, first, k, ub)
+    room = cap * inner - matvec(normals, v_next[row])  # the speed envelope: braking never needs more than a_max
+    first = k
+    for i in range(normals.shape[0]):
+        if room[i] < g_v * a_max:  # -d . (v_next + g u) >= -cap: never faster than SPEED_CAP
+            a[k, 0], a[k, 1], b[k] = -normals[i, 0], -normals[i, 1], -room[i] / g_v
+            k += 1
+    if k > first:
+        toward = matvec(a[first:k], ub)
+        for i in range(first, k):
+            b[i] = min(b[i], toward[i - first])
+    for axis in range(2):  # walls: x >= lo, x <= w - lo (and y)
+        for sign in (1.0, -1.0):
+            bound = r + gap if sign > 0 else (width if axis == 0 else height) - r - gap
+            for s in range(samples):
+                deficit = sign * (bound - own[s, axis])
+                if deficit > -m[s] * reach:
+                    a[k, axis], a[k, 1 - axis] = sign, 0.0
+                    b[k] = min(sign * ub[axis] + deficit / m[s], sign * ub[axis])
+                    k += 1
+    return a[:k].copy(), b[:k].copy()
+
+
+@inline
+def _outside(dx, dy, need, share, m, reach):
+    """One sample's row for one circle: (kept, the unit normal, the deficit per unit input, which `_toward`
+    completes), kept if some input could violate it. Scalars only: an array passed per sample costs its
+    reference counting."""
+    if share > 0.0:  # far beyond reach (the test below, with a margin for its rounding): no hypot needed
+        far = 1.001 * (need + m * reach / share) + 1e-9
+        if dx * dx + dy * dy > far * far:
+            return False, 0.0, 0.0, 0.0
+    dist = max(np.hypot(dx, dy), 1e-9)
+    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
+    return deficit > -m * reach, dx / dist, dy / dist, deficit / m
+
+
+@inline
+def _toward(a, b, first, k, ub):
+    """b = min(n . u_b + b, n . u_b) for rows first..k-1 (n . u_b as numpy's matmul takes it, in one call)."""
+    if k > first:
+        toward = matvec(a[first:k], ub)
+        for i in range(first, k):
+            b[i] = min(toward[i - first] + b[i], toward[i - first])
 
 
 def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:
@@ -236,30 +278,67 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
     base = scene.base[row, :samples]  # (S, 2): the samples at t = dt .. S dt
     m = scene.m[:samples]
     ub = scene.u_brake[row]
-    rel = base[:, None, :] - scene.moving_tracks[:samples]  # (S, Mm, 2)
-    dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
     need = scene.moving_radii + scene.radii[row] + p.safety_gap
-    threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
     out, chosen = [], {}
-    for k in np.flatnonzero(threat):
+    for k in np.flatnonzero(_threats(base, scene.moving_tracks, need, m, d.a_max)):
         key = int(scene.moving_index[k])
         mode = modes.get(key) or classify(scene, row, k)
         chosen[key] = mode
-        if mode[0] == "facing":
-            n = rel[:, k] / dist[:, k, None]
-            short = need[k] - dist[:, k]  # m, how much the braking trajectory falls short at each sample
-            keep = short > -m * 2 * d.a_max
-        else:  # only the samples at which the obstacle is alongside need the offset
-            normal = np.array(mode[1])
-            along = rel[:, k] @ np.array([normal[1], -normal[0]])
-            n = np.broadcast_to(normal, (len(m), 2))
-            short = need[k] - rel[:, k] @ normal
-            keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
-        if keep.any():
-            asked = n[keep] @ ub + short[keep] / m[keep]
-            # what no input can give asks for the most any can: away at nearly full tilt
-            out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
+        facing = mode[0] == "facing"
+        normal = (0.0, 0.0) if facing else mode[1]
+        a, b, scale, asked = _threat_rows(base, scene.moving_tracks, k, need[k], m, ub, d.a_max, SOFT_CAP, facing,
+                                          float(normal[0]), float(normal[1]))
+        if len(b):
+            out.append(Constraints(a, b, scale, asked))
     return out, chosen
+
+
+@jit
+def _threat_rows(base, tracks, k, need, m, ub, a_max, cap, facing, nx, ny):
+    """Moving obstacle k's rows (a, b, scale, asked) for the braking trajectory base (S, 2). Facing it: the
+    tangent half-plane at every sample; aside along normal (nx, ny): every sample at which it is alongside
+    (within `need` and what twice the attitude limit for a period changes), beyond the half-plane along its
+    way. Only samples some input could violate; `asked` (n . u_b + shortfall / m) capped at cap * a_max in b,
+    since what no input can give asks for the most any can: away at nearly full tilt."""
+    samples = base.shape[0]
+    rel = np.empty((samples, 2))
+    for s in range(samples):
+        rel[s, 0], rel[s, 1] = base[s, 0] - tracks[s, k, 0], base[s, 1] - tracks[s, k, 1]
+    a, short, scale = np.empty((samples, 2)), np.empty(samples), np.empty(samples)
+    kept = 0
+    if facing:
+        for s in range(samples):
+            dist = max(np.hypot(rel[s, 0], rel[s, 1]), 1e-9)
+            if need - dist > -m[s] * 2 * a_max:  # how much the braking trajectory falls short, in m
+                a[kept, 0], a[kept, 1], short[kept], scale[kept] = rel[s, 0] / dist, rel[s, 1] / dist, need - dist, m[s]
+                kept += 1
+    else:
+        along, offset = matvec(rel, np.array([ny, -nx])), matvec(rel, np.array([nx, ny]))
+        for s in range(samples):
+            if need - offset[s] > -m[s] * 2 * a_max and abs(along[s]) < need + m[s] * 2 * a_max:
+                a[kept, 0], a[kept, 1], short[kept], scale[kept] = nx, ny, need - offset[s], m[s]
+                kept += 1
+    a, scale = a[:kept].copy(), scale[:kept].copy()
+    asked = (matvec(a, ub) if kept else np.empty(0)) + short[:kept] / scale
+    return a, np.minimum(asked, cap * a_max), scale, asked
+
+
+@jit
+def _threats(base, tracks, need, m, a_max):
+    """Per moving obstacle: whether braking from now would come within `need` of it, less what twice the
+    attitude limit for one period can change, at some sample (base (S, 2), tracks (>= S, Mm, 2))."""
+    threat = np.zeros(need.shape[0], dtype=np.bool_)
+    for k in range(need.shape[0]):
+        for s in range(base.shape[0]):
+            dx, dy = base[s, 0] - tracks[s, k, 0], base[s, 1] - tracks[s, k, 1]
+            slack = -m[s] * 2 * a_max
+            far = 1.001 * (need[k] - slack) + 1e-9  # far beyond (with a margin for rounding): no hypot needed
+            if dx * dx + dy * dy > far * far:
+                continue
+            if need[k] - max(np.hypot(dx, dy), 1e-9) > slack:
+                threat[k] = True
+                break
+    return threat
 
 
 def classify(scene: SafetyScene, row: int, k: int) -> tuple:
@@ -421,24 +500,84 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     x0 = scene.axes[row]  # (3, 2)
     free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
-    radius = scene.radii[row] + p.safety_gap
-    margin = np.full(pos.shape[:2], np.inf)
-    if len(scene.moving_radii):
-        dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
-        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
-        margin = np.minimum(margin, gap.min(axis=(2, 3)))
-    if len(scene.static_radii):
-        dd = pos[:, :, :, None, :] - scene.static_centers
-        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
-    others = np.arange(len(scene.radii)) != row
-    if others.any():
-        dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
-        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
-    w, h = scene.arena
-    walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
-    margin = np.minimum(margin, walls.min(axis=(2, 3)))
+    margin = _escape_margins(pos, scene.moving_tracks, scene.moving_radii, scene.static_centers, scene.static_radii,
+                             scene.base, scene.radii, row, scene.radii[row] + p.safety_gap, float(scene.arena[0]),
+                             float(scene.arena[1]))
     best = margin.max(axis=0)  # for each input, its best hold
     return u, best
+
+
+@jit
+def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, base, radii, row, radius, width, height):
+    """For every maneuver's trajectory pos[h, u] (S, 2): its least surface clearance beyond `radius` to the
+    moving obstacles (tracks (S, Mm, 2)), the static ones, the other agents braking (base (N, S + 1, 2)) and
+    the walls. A minimum is exact in any order: the walls first, then every circle whose box (of its centres
+    over the samples) comes near enough the trajectory's box to lower it, sample by sample; a sample too far
+    to lower it is passed without its hypot."""
+    holds, inputs, samples = pos.shape[0], pos.shape[1], pos.shape[2]
+    moving_box = np.empty((moving_radii.shape[0], 4))
+    for k in range(moving_radii.shape[0]):
+        moving_box[k] = _box_of(tracks[:samples, k])
+    agent_box = np.empty((radii.shape[0], 4))
+    for k in range(radii.shape[0]):
+        agent_box[k] = _box_of(base[k, :samples])
+    margin = np.empty((holds, inputs))
+    for h in range(holds):
+        for u in range(inputs):
+            least = np.inf
+            for s in range(samples):
+                x, y = pos[h, u, s, 0], pos[h, u, s, 1]
+                least = min(least, x - radius, (width - x) - radius, y - radius, (height - y) - radius)
+            x0, x1, y0, y1 = _box_of(pos[h, u])
+            for k in range(moving_radii.shape[0]):
+                if _near(x0, x1, y0, y1, moving_box[k], moving_radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - tracks[s, k, 0], pos[h, u, s, 1] - tracks[s, k, 1], moving_radii[k], radius, least)
+            for k in range(static_radii.shape[0]):
+                cx, cy = static_centers[k, 0], static_centers[k, 1]
+                if _near(x0, x1, y0, y1, np.array([cx, cx, cy, cy]), static_radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - cx, pos[h, u, s, 1] - cy, static_radii[k], radius, least)
+            for k in range(radii.shape[0]):
+                if k != row and _near(x0, x1, y0, y1, agent_box[k], radii[k] + radius + least):
+                    for s in range(samples):
+                        least = _gap(pos[h, u, s, 0] - base[k, s, 0], pos[h, u, s, 1] - base[k, s, 1], radii[k], radius, least)
+            margin[h, u] = least
+    return margin
+
+
+@jit
+def _box_of(points):
+    """(x0, x1, y0, y1) of points (S, 2)."""
+    x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf
+    for s in range(points.shape[0]):
+        x0, x1 = min(x0, points[s, 0]), max(x1, points[s, 0])
+        y0, y1 = min(y0, points[s, 1]), max(y1, points[s, 1])
+    return np.array([x0, x1, y0, y1])
+
+
+@inline
+def _near(x0, x1, y0, y1, box, bound):
+    """False only if every point of the first box is farther than `bound` from every point of `box` (with a
+    margin for rounding): then no sample pair can lower the minimum."""
+    if not (1e-6 < bound < np.inf):
+        return True
+    gx = max(0.0, box[0] - x1, x0 - box[1])
+    gy = max(0.0, box[2] - y1, y0 - box[3])
+    far = 1.001 * bound + 1e-9
+    return gx * gx + gy * gy <= far * far
+
+
+@inline
+def _gap(dx, dy, other, radius, least):
+    """min(least, |d| - other - radius), the hypot skipped where the squared distance shows it cannot lower
+    `least` (with a margin for rounding)."""
+    bound = least + other + radius
+    if bound > 1e-6 and bound < np.inf:
+        far = 1.001 * bound + 1e-9
+        if dx * dx + dy * dy > far * far:
+            return least
+    return min(least, np.hypot(dx, dy) - other - radius)
 
 
 def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:

@@ -16,10 +16,12 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad, sigma_norm
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import SPEED_CAP, TOLERANCE, Constraints, SafetyScene, _outside, input_polygon
+from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
+                          braking_rows, classify, input_polygon, maneuver_rows)
 
 
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
@@ -57,6 +59,10 @@ def occupancy(grid, centers, radii, inflate):
     iyb = np.broadcast_to(iy, hit.shape)
     blocked[layer[hit], ixb[hit], iyb[hit]] = True
     return blocked
+
+
+def obstacle_costs(grid, centers, radii, hard, soft, j_margin, j_blocked=INF):
+    return cell_costs(occupancy(grid, centers, radii, hard), occupancy(grid, centers, radii, soft), j_margin, j_blocked)
 
 
 def shifted_min(a):
@@ -351,6 +357,25 @@ def _joined(x, y):
     return Constraints(np.vstack([x.a, y.a]), np.concatenate([x.b, y.b]))
 
 
+def _outside(points, others, need, m, u_brake, share, reach):
+    d = points - others
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    deficit = share * (need - dist)  # > 0: braking alone would come closer than `need`
+    keep = deficit > -m[None, :] * reach
+    if not keep.any():
+        return Constraints.empty()
+    n = d[keep] / dist[keep][:, None]
+    rhs = n @ u_brake + deficit[keep] / np.broadcast_to(m, keep.shape)[keep]
+    return Constraints(n, np.minimum(rhs, n @ u_brake))
+
+
+def braking_trajectories(scene):  # SafetyScene's base and v_next
+    steps = len(scene.m) - 1
+    rows, _ = braking_rows(scene.drone.dt, scene.drone.alpha, scene.params.brake_gain, steps)
+    fx, _ = discrete_model(scene.drone.dt, scene.drone.alpha)
+    return np.einsum("sj,njd->nsd", rows, scene.axes), np.einsum("j,njd->nd", fx[2, [0, 2, 4]], scene.axes)
+
+
 def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
     p, d = scene.params, scene.drone
     base, m, ub, r = scene.base[row], scene.m, scene.u_brake[row], scene.radii[row]
@@ -386,6 +411,74 @@ def hard_constraints(scene: SafetyScene, row: int) -> Constraints:
     return out
 
 
+def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) -> tuple[list[Constraints], dict]:
+    p, d = scene.params, scene.drone
+    if not len(scene.moving_radii):
+        return [], {}
+    samples = min(max(int(round(p.moving_horizon / d.dt)), 1), len(scene.m) - 1)
+    base = scene.base[row, :samples]  # (S, 2): the samples at t = dt .. S dt
+    m = scene.m[:samples]
+    ub = scene.u_brake[row]
+    rel = base[:, None, :] - scene.moving_tracks[:samples]  # (S, Mm, 2)
+    dist = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-9)
+    need = scene.moving_radii + scene.radii[row] + p.safety_gap
+    threat = ((need[None, :] - dist) > -m[:, None] * 2 * d.a_max).any(axis=0)
+    out, chosen = [], {}
+    for k in np.flatnonzero(threat):
+        key = int(scene.moving_index[k])
+        mode = modes.get(key) or classify(scene, row, k)
+        chosen[key] = mode
+        if mode[0] == "facing":
+            n = rel[:, k] / dist[:, k, None]
+            short = need[k] - dist[:, k]  # m, how much the braking trajectory falls short at each sample
+            keep = short > -m * 2 * d.a_max
+        else:  # only the samples at which the obstacle is alongside need the offset
+            normal = np.array(mode[1])
+            along = rel[:, k] @ np.array([normal[1], -normal[0]])
+            n = np.broadcast_to(normal, (len(m), 2))
+            short = need[k] - rel[:, k] @ normal
+            keep = (short > -m * 2 * d.a_max) & (np.abs(along) < need[k] + m * 2 * d.a_max)
+        if keep.any():
+            asked = n[keep] @ ub + short[keep] / m[keep]
+            # what no input can give asks for the most any can: away at nearly full tilt
+            out.append(Constraints(n[keep].copy(), np.minimum(asked, SOFT_CAP * d.a_max), m[keep], asked))
+    return out, chosen
+
+
+def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray, np.ndarray]:
+    p, d = scene.params, scene.drone
+    steps = len(scene.m) - 1
+    r, m = maneuver_rows(d.dt, d.alpha, p.brake_gain, steps, ESCAPE_HOLDS)
+    ang = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
+    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    u = np.vstack([f * d.a_max * unit for f in ESCAPE_TILTS])  # (U, 2)
+    ok = np.all(u @ hard.a.T >= hard.b - TOLERANCE, axis=1) if len(hard.b) else np.ones(len(u), bool)
+    u = u[ok]
+    if not len(u):
+        return np.zeros((0, 2)), np.zeros(0)
+    x0 = scene.axes[row]  # (3, 2)
+    free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
+    pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
+    radius = scene.radii[row] + p.safety_gap
+    margin = np.full(pos.shape[:2], np.inf)
+    if len(scene.moving_radii):
+        dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
+        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
+        margin = np.minimum(margin, gap.min(axis=(2, 3)))
+    if len(scene.static_radii):
+        dd = pos[:, :, :, None, :] - scene.static_centers
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
+    others = np.arange(len(scene.radii)) != row
+    if others.any():
+        dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
+    w, h = scene.arena
+    walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
+    margin = np.minimum(margin, walls.min(axis=(2, 3)))
+    best = margin.max(axis=0)  # for each input, its best hold
+    return u, best
+
+
 def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,
           weight: float) -> np.ndarray | None:
     normals, inner = input_polygon()
@@ -414,3 +507,64 @@ def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_b
 
 def _close(u, v):
     return np.allclose(u, v, atol=1e-9)
+
+
+# --- agent/avoidance.py and Forecast.interacts, main at 7bee8d2: the beta term and the look-ahead test in numpy ---
+
+def virtual_agents(
+    q: np.ndarray,
+    p: np.ndarray,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    arena: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    d = q[None, :] - centers
+    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+    a = d / dist[:, None]
+    mu = (radii / dist)[:, None]
+    q_hat_c = centers + radii[:, None] * a
+    rel = p[None, :] - velocities
+    rel_tangent = rel - np.sum(rel * a, axis=1, keepdims=True) * a
+    p_hat_c = velocities + mu * rel_tangent
+    w, h = arena
+    q_hat_w = np.array([[0.0, q[1]], [w, q[1]], [q[0], 0.0], [q[0], h]])
+    p_hat_w = np.array([[0.0, p[1]], [0.0, p[1]], [p[0], 0.0], [p[0], 0.0]])
+    return np.vstack([q_hat_c, q_hat_w]), np.vstack([p_hat_c, p_hat_w])
+
+
+def beta_input(
+    q: np.ndarray, p: np.ndarray, near: Surroundings, params: BetaParams = BetaParams(), a_brake: float = 0.0, alpha: float = 0.0,
+) -> tuple[np.ndarray, bool]:
+    q_hat, p_hat = virtual_agents(q, p, near.centers, near.radii, near.velocities, near.arena)
+    z = q_hat - q[None, :]
+    dist = np.hypot(z[:, 0], z[:, 1])
+    d_prime = np.full(len(z), near.radius + params.gap)
+    if a_brake > 0:
+        closing = np.maximum(np.einsum("ij,ij->i", p[None, :] - p_hat, z) / np.maximum(dist, 1e-9), 0.0)
+        d_prime = d_prime + closing / max(alpha, 1e-9) + closing**2 / (2 * a_brake)
+    inside = dist < d_prime
+    if not inside.any():
+        return np.zeros(2), False
+    z, p_hat = z[inside], p_hat[inside]
+    d_beta = sigma_norm(d_prime[inside, None], params.eps)
+    zs = sigma_norm(z, params.eps)
+    force = params.c1 * phi_beta(zs, d_beta, params.h)[:, None] * sigma_grad(z, params.eps)
+    b = bump(zs / d_beta, params.h)[:, None]
+    damping = params.c2 * b * (p_hat - p[None, :])
+    return np.sum(force + damping, axis=0), True
+
+
+def surface_distances(q: np.ndarray, centers: np.ndarray, radii: np.ndarray, arena: tuple[float, float]) -> np.ndarray:
+    d = np.linalg.norm(q[..., None, :] - centers, axis=-1) - radii
+    w, h = arena
+    walls = np.stack([q[..., 0], w - q[..., 0], q[..., 1], h - q[..., 1]], axis=-1)
+    return np.concatenate([d, walls], axis=-1)
+
+
+def comes_within(points, centers, radii, limit, arena=None, which=None):
+    if arena is not None:
+        return bool(np.any(surface_distances(points, centers, radii, arena) < limit))
+    which = np.ones(len(radii), dtype=bool) if which is None else which
+    d = np.linalg.norm(centers[:, which] - points[:, None], axis=-1) - radii[which]
+    return bool(np.any(d < limit))

@@ -14,6 +14,7 @@ import pytest
 
 from agent import costgrid as cg
 from agent import dynamics, encircle, hunter, limits, planner, safety, tracking
+from agent.avoidance import BetaParams, Surroundings, beta_input, comes_within
 from agent.dynamics import Drone
 from agent.hunter import ForecastCache, Hunter
 from agent.lqr import EncirclementWeights
@@ -52,18 +53,28 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
         assert same(soft, ref.occupancy(grid, centers, radii, 0.4))
         cost = cg.cell_costs(hard, soft, 2.0, cg.BLOCKED)
         assert same(cost, ref.cell_costs(hard, soft, 2.0, cg.BLOCKED))
+        assert same(cg.obstacle_costs(grid, centers, radii, 0.25, 0.4, 2.0, cg.BLOCKED), cost)  # both in one pass
         assert same(cg.cell_costs(hard), ref.cell_costs(hard)) and same(cg.cell_costs(soft, None, 3.0, 7.0), ref.cell_costs(soft, None, 3.0, 7.0))
         free = cost[-1] < cg.BLOCKED
         seeds = np.zeros_like(free)
         seeds[tuple(rng.integers(0, 60, (2, 1 + trial % 3)))] = True  # one to three seeds
         assert same(cg.wavefront(free, seeds), ref.wavefront(free, seeds))
-        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2), ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2))
+        full = ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2)
+        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2), full)
+        x, y, r = (int(c) for c in rng.integers(0, 60, 3) // (1, 1, 3))  # stopped once the cells near (x, y) are settled
+        part = cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, (x, y, r))
+        box = (slice(max(x - r, 0), x + r + 1), slice(max(y - r, 0), y + r + 1))
+        assert same(part[box], full[box]) and np.all(part >= full)
         j_s, j_t = (1.0, 1.0) if trial % 2 else (0.7, 1.3)
         for conn in (4, 8):
             j_final = ref.final_layer(free, seeds, j_t, j_s, conn)
             j = cg.backward(j_final, cost, j_t, j_s, conn)
             assert same(j, ref.backward(j_final, cost, j_t, j_s, conn))
             start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
+            cone = cg.backward(j_final, cost, j_t, j_s, conn, None, start)  # the cells the forward search reads
+            reach = np.max(np.abs(np.indices((60, 60)) - start[:, None, None]), axis=0) <= np.arange(16)[:, None, None]
+            assert same(cone[reach], j[reach]) and np.all(cone[~reach] == np.inf)
+            assert same(planner.extract(cone, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, None, conn), ref.extract(j, start, j_t, j_s, None, conn))
 
@@ -174,11 +185,77 @@ def test_the_spline_equals_scipys():
         tracking.spline_reference(np.zeros((1, 2)), 0.2, 0.0)
 
 
+def random_scenes(rng, count):
+    """Safety scenes of 1-7 agents among 0-40 obstacles (about half moving) in a 15 m arena, crowded enough that
+    most rows of every kind are kept: agents near walls, obstacles and each other, some overlapping, at speed."""
+    for trial in range(count):
+        n, m = int(rng.integers(1, 8)), int(rng.integers(0, 41))
+        states = np.zeros((n, 6))
+        states[:, 0:2] = rng.uniform(-0.1, 15.1, (n, 2)) if trial % 3 else rng.uniform(6, 9, (n, 2))
+        states[:, 2:4] = rng.normal(size=(n, 2)) * (0.3, 1.5)[trial % 2]
+        states[:, 4:6] = rng.normal(size=(n, 2)) * 2
+        centers = rng.uniform(0, 15, (m, 2)) if trial % 3 else rng.uniform(5, 10, (m, 2))
+        velocities = rng.normal(size=(m, 2)) * 0.4 * (rng.random((m, 1)) < 0.5)
+        yield safety.SafetyScene(states, rng.uniform(0.1, 0.3, n), centers, velocities, rng.uniform(0.2, 1.0, m),
+                                 (15.0, 15.0), Params().safety, Params().drone)
+
+
+def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
+    """The braking trajectories, the hard rows, every moving obstacle's rows (each way round it) and the escape maneuvers' margins."""
+    rng = np.random.default_rng(7)
+    kept = families = escapes = 0
+    for scene in random_scenes(rng, 150):
+        assert same((scene.base, scene.v_next), ref.braking_trajectories(scene))
+        for row in range(len(scene.radii)):
+            got, want = safety.hard_constraints(scene, row), ref.hard_constraints(scene, row)
+            assert same(got.a, want.a) and same(got.b, want.b)
+            kept += len(got.b)
+            (fast, chosen), (slow, ways) = safety.moving_constraints(scene, row, {}), ref.moving_constraints(scene, row, {})
+            assert chosen == ways and len(fast) == len(slow)
+            for f, g in zip(fast, slow):
+                assert same(f.a, g.a) and same(f.b, g.b) and same(f.scale, g.scale) and same(f.asked, g.asked)
+            for modes in safety._alternatives(chosen, scene, row):  # the other ways round
+                (fast, _), (slow, _) = safety.moving_constraints(scene, row, modes), ref.moving_constraints(scene, row, modes)
+                assert all(same(f.a, g.a) and same(f.b, g.b) and same(f.asked, g.asked) for f, g in zip(fast, slow))
+                families += len(fast)
+            fast, slow = safety.escapes(scene, row, want), ref.escapes(scene, row, want)
+            assert same(fast, slow)
+            escapes += len(fast[1])
+    assert kept > 5000 and families > 200 and escapes > 5000
+
+
+def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
+    """The virtual agents, their ranges and the beta input of eq. 30, with and without the closing speed's
+    stopping distance; and Forecast.interacts' test of a predicted path against obstacles, walls and agents."""
+    rng = np.random.default_rng(8)
+    active = near_walls = 0
+    for trial in range(400):
+        k = int(rng.integers(0, 12))
+        centers = rng.uniform(0, 15, (k, 2)) if trial % 2 else rng.uniform(6, 9, (k, 2))
+        near = Surroundings(float(rng.uniform(0.1, 0.3)), centers, rng.uniform(0.1, 1.0, k), rng.normal(size=(k, 2)) * 0.5,
+                            (15.0, 15.0), np.arange(k) >= k // 2)
+        q, p = rng.uniform(-0.2, 15.2, 2) if trial % 3 else rng.uniform(6, 9, 2), rng.normal(size=2) * 1.5
+        for a_brake in (0.0, 5.0):
+            got, want = beta_input(q, p, near, BetaParams(), a_brake, 5.5759), ref.beta_input(q, p, near, BetaParams(), a_brake, 5.5759)
+            assert same(got[0], want[0]) and got[1] == want[1]
+            active += got[1]
+        points = np.cumsum(rng.normal(size=(16, 2)) * 0.3, axis=0) + q
+        track = centers[None] + 0.2 * np.arange(16)[:, None, None] * near.velocities[None]
+        which = rng.random(k) < 0.7
+        for limit in (0.05, 0.3, 1.0):
+            want = ref.comes_within(points, track, near.radii, limit, (15.0, 15.0))
+            assert comes_within(points, track, near.radii, limit, (15.0, 15.0)) == want
+            assert comes_within(points, track, near.radii, limit, None, which) == ref.comes_within(points, track, near.radii, limit, None, which)
+            near_walls += want
+    assert 100 < active < 700 and 200 < near_walls < 1100
+
+
 REFERENCE = {  # where the hot path looks each function up, and the reference to swap in
-    (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
+    (cg, "occupancy"): ref.occupancy, (cg, "cell_costs"): ref.cell_costs, (cg, "obstacle_costs"): ref.obstacle_costs, (planner, "footprint_mask"): ref.footprint_mask, (planner, "plan"): ref.plan,
     (hunter, "spline_reference"): ref.spline_reference, (hunter, "encirclement_inputs"): ref.encirclement_inputs,
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
     (world_sim, "step"): ref.step, (world_sim, "bounce"): ref.bounce, (hunter, "obstacle_tracks"): ref.obstacle_tracks,
+    (hunter, "beta_input"): ref.beta_input, (hunter, "comes_within"): ref.comes_within,
 }
 
 
