@@ -251,7 +251,6 @@ class Intent:
     forecast: Forecast | None
     row: int
     u_beta: np.ndarray | None = None  # beta_mode "add": the active beta term, added to the mode's input
-    near: Surroundings | None = None
 
 
 class Action(NamedTuple):
@@ -305,13 +304,13 @@ class Hunter:
         )
         u_beta, active = beta_input(state[0:2], state[2:4], near, p.beta, p.a_max if p.beta_closing else 0.0, p.alpha)
         if active and p.beta_mode == "replace":
-            return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), limit_one(u_beta, state, p.drone), fc, row, None, near)
+            return Intent("beta", (ENCIRCLE_CLASS, self.agent_id), limit_one(u_beta, state, p.drone), fc, row)
         boost = u_beta if active else None
         window = p.exit_window if self._planning else p.window
         self._planning = planning and not fc.settled()[row] and fc.interacts(row, window)
         if self._planning:
-            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost, near)
-        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), self._encircle(world, fc, row), fc, row, boost, near)
+            return Intent("plan", (PLAN_CLASS, self.agent_id), None, fc, row, boost)
+        return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), self._encircle(world, fc, row), fc, row, boost)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
         """Steps 11-16 for this agent: a planner plans in its turn and tracks its path; then the beta term, the
