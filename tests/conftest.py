@@ -37,3 +37,13 @@ def node_tools() -> pathlib.Path:
     for script in JS.glob("*.*js"):  # scripts resolve their packages from where they are
         shutil.copy(script, folder / script.name)
     return folder
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> None:
+    """Fill numba's cache once, before any test spawns agents: on a fresh clone every agent process would
+    compile the kernels at once (about 40 s of CPU each), and the world's start timeout runs out."""
+    from agent.params import Params
+    from agent.process import warm_up
+
+    warm_up(Params())
