@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from agent.kernels import jit, matmul
+from agent.kernels import floats, jit, matmul
 
 ALPHA = 5.5759  # 1/s, Crazyflie 2.1 attitude + actuation lag (paper, Sec. II-A)
 G = 9.81  # m/s^2
@@ -85,7 +85,7 @@ def bounce(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, are
     """One step of the obstacles' motion: constant velocity, reflected elastically off the walls (a circle that
     would cross a wall is mirrored back in and its velocity component flips). (M, 2), (M, 2), (M,) -> the same."""
     p, v = np.empty((len(radii), 2)), np.empty((len(radii), 2))
-    _bounce(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), p, v)
+    _bounce(floats(positions), floats(velocities), floats(radii), float(arena[0]), float(arena[1]), float(dt), p, v)
     return p, v
 
 
@@ -93,12 +93,8 @@ def obstacle_tracks(positions: np.ndarray, velocities: np.ndarray, radii: np.nda
                     steps: int, dt: float = DT) -> np.ndarray:
     """Positions (steps + 1, M, 2) at t = 0, dt, ..., steps dt, as `bounce` moves them."""
     out = np.empty((steps + 1, len(radii), 2))
-    _tracks(_rows(positions), _rows(velocities), _rows(radii), float(arena[0]), float(arena[1]), float(dt), out)
+    _tracks(floats(positions), floats(velocities), floats(radii), float(arena[0]), float(arena[1]), float(dt), out)
     return out
-
-
-def _rows(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 @jit

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from agent.dynamics import Drone
-from agent.kernels import jit
+from agent.kernels import floats, jit
 
 SPEED_GAIN = 2.0  # 1/s: how hard the speed limit pulls back; with the lag alpha it is well damped (zeta ~ 0.8)
 
@@ -21,8 +21,7 @@ def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
 def limit_input(u: np.ndarray, states: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
     """Cap the component of u (N, 2) along each agent's velocity at SPEED_GAIN (v_max - |v|), so no agent
     speeds up past v_max (braking is never cut), then cap |u| at a_max (the attitude limit)."""
-    return limit_input_kernel(np.ascontiguousarray(u, dtype=np.float64), np.ascontiguousarray(states, dtype=np.float64),
-                         float(v_max), float(a_max))
+    return limit_input_kernel(floats(u), floats(states), float(v_max), float(a_max))
 
 
 @jit
