@@ -521,6 +521,9 @@ def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, bas
     agent_box = np.empty((radii.shape[0], 4))
     for k in range(radii.shape[0]):
         agent_box[k] = _box_of(base[k, :samples])
+    static_box = np.empty((static_radii.shape[0], 4))
+    for k in range(static_radii.shape[0]):
+        static_box[k] = static_centers[k, 0], static_centers[k, 0], static_centers[k, 1], static_centers[k, 1]
     margin = np.empty((holds, inputs))
     for h in range(holds):
         for u in range(inputs):
@@ -535,7 +538,7 @@ def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, bas
                         least = _gap(pos[h, u, s, 0] - tracks[s, k, 0], pos[h, u, s, 1] - tracks[s, k, 1], moving_radii[k], radius, least)
             for k in range(static_radii.shape[0]):
                 cx, cy = static_centers[k, 0], static_centers[k, 1]
-                if _near(x0, x1, y0, y1, np.array([cx, cx, cy, cy]), static_radii[k] + radius + least):
+                if _near(x0, x1, y0, y1, static_box[k], static_radii[k] + radius + least):
                     for s in range(samples):
                         least = _gap(pos[h, u, s, 0] - cx, pos[h, u, s, 1] - cy, static_radii[k], radius, least)
             for k in range(radii.shape[0]):
