@@ -63,8 +63,6 @@ class SafetyParams:
     pair_share: float = 0.5  # of a pair's requirement each agent takes on (the other takes the rest)
     moving_weight: float = 1e4  # cost of a unit violation of a moving-obstacle constraint, against 1 per (m/s^2)^2
     moving_horizon: float = 3.0  # s: how far ahead a moving obstacle's soft rows look (escapes and evasion: safety_horizon)
-    urgent_horizon: float = 1.0  # s: a clearance shortfall predicted later than t counts t / this less (later inputs can still mend it)
-    agent_discount: float = 2.0  # a clearance shortfall to another agent counts this much less (it runs the layer too and takes its share)
 
 
 @functools.lru_cache(maxsize=16)
@@ -143,7 +141,6 @@ class SafetyScene:
         if tracks is None:
             tracks = obstacle_tracks(obstacle_positions, obstacle_velocities, obstacle_radii, arena, steps, drone.dt)
         self.moving_tracks = np.ascontiguousarray(tracks[1 : steps + 1, moving])  # (steps, Mm, 2) at the samples' times
-        self.later = np.maximum(1.0, drone.dt * np.arange(1, steps + 1) / params.urgent_horizon)  # (steps,): `discounted`'s factor
 
 
 @jit
@@ -447,7 +444,9 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
             if margins[pick] > escape_margin(scene, row, best) + gain:
                 answer, status, margin = inputs[pick], "escaping", float(margins[pick])
         if not np.isfinite(margin):
-            margin = trajectory_margin(scene, row, scene.base[row, :-1] + scene.m[:-1, None] * (best - ub))
+            centers, need = surroundings(scene, row)
+            trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (best - ub)
+            margin = trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
         guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))]
         if plan_held is not None:
             guesses.insert(0, np.asarray(plan_held))
@@ -487,7 +486,7 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     then braking) cannot find: hold u for h periods, then brake, for u on a polar grid of the attitude limit and
     h up to the horizon. Returns (inputs (C, 2), margins (C,)): for each maneuver whose first input meets every
     hard row, the least surface clearance beyond `safety_gap` it keeps to every moving obstacle (as predicted),
-    static obstacle, wall and other agent (braking) over the horizon, `discounted`."""
+    static obstacle, wall and other agent (braking) over the horizon."""
     p, d = scene.params, scene.drone
     steps = len(scene.m) - 1
     r, m = maneuver_rows(d.dt, d.alpha, p.brake_gain, steps, ESCAPE_HOLDS)
@@ -503,17 +502,16 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
     margin = _escape_margins(pos, scene.moving_tracks, scene.moving_radii, scene.static_centers, scene.static_radii,
                              scene.base, scene.radii, row, scene.radii[row] + p.safety_gap, float(scene.arena[0]),
-                             float(scene.arena[1]), scene.later, p.agent_discount)
+                             float(scene.arena[1]))
     best = margin.max(axis=0)  # for each input, its best hold
     return u, best
 
 
 @jit
-def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, base, radii, row, radius, width, height,
-                    later, agent_discount):
+def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, base, radii, row, radius, width, height):
     """For every maneuver's trajectory pos[h, u] (S, 2): its least surface clearance beyond `radius` to the
     moving obstacles (tracks (S, Mm, 2)), the static ones, the other agents braking (base (N, S + 1, 2)) and
-    the walls, `discounted` by later[s] (and agent_discount for agents). A minimum is exact in any order: the walls first, then every circle whose box (of its centres
+    the walls. A minimum is exact in any order: the walls first, then every circle whose box (of its centres
     over the samples) comes near enough the trajectory's box to lower it, sample by sample; a sample too far
     to lower it is passed without its hypot."""
     holds, inputs, samples = pos.shape[0], pos.shape[1], pos.shape[2]
@@ -532,24 +530,21 @@ def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, bas
             least = np.inf
             for s in range(samples):
                 x, y = pos[h, u, s, 0], pos[h, u, s, 1]
-                for g in (x - radius, (width - x) - radius, y - radius, (height - y) - radius):
-                    least = min(least, discounted(g, later[s]))
+                least = min(least, x - radius, (width - x) - radius, y - radius, (height - y) - radius)
             x0, x1, y0, y1 = _box_of(pos[h, u])
             for k in range(moving_radii.shape[0]):
                 if _near(x0, x1, y0, y1, moving_box[k], moving_radii[k] + radius + least):
                     for s in range(samples):
-                        least = _gap(pos[h, u, s, 0] - tracks[s, k, 0], pos[h, u, s, 1] - tracks[s, k, 1], moving_radii[k], radius, least,
-                                     later[s])
+                        least = _gap(pos[h, u, s, 0] - tracks[s, k, 0], pos[h, u, s, 1] - tracks[s, k, 1], moving_radii[k], radius, least)
             for k in range(static_radii.shape[0]):
                 cx, cy = static_centers[k, 0], static_centers[k, 1]
                 if _near(x0, x1, y0, y1, static_box[k], static_radii[k] + radius + least):
                     for s in range(samples):
-                        least = _gap(pos[h, u, s, 0] - cx, pos[h, u, s, 1] - cy, static_radii[k], radius, least, later[s])
+                        least = _gap(pos[h, u, s, 0] - cx, pos[h, u, s, 1] - cy, static_radii[k], radius, least)
             for k in range(radii.shape[0]):
                 if k != row and _near(x0, x1, y0, y1, agent_box[k], radii[k] + radius + least):
                     for s in range(samples):
-                        least = _gap(pos[h, u, s, 0] - base[k, s, 0], pos[h, u, s, 1] - base[k, s, 1], radii[k], radius, least,
-                                     agent_discount * later[s])
+                        least = _gap(pos[h, u, s, 0] - base[k, s, 0], pos[h, u, s, 1] - base[k, s, 1], radii[k], radius, least)
             margin[h, u] = least
     return margin
 
@@ -577,50 +572,26 @@ def _near(x0, x1, y0, y1, box, bound):
 
 
 @inline
-def _gap(dx, dy, other, radius, least, factor):
-    """min(least, discounted(|d| - other - radius, factor)), the hypot skipped where the squared distance shows
-    it cannot lower `least` (with a margin for rounding; a discounted gap is never below the gap)."""
+def _gap(dx, dy, other, radius, least):
+    """min(least, |d| - other - radius), the hypot skipped where the squared distance shows it cannot lower
+    `least` (with a margin for rounding)."""
     bound = least + other + radius
     if bound > 1e-6 and bound < np.inf:
         far = 1.001 * bound + 1e-9
         if dx * dx + dy * dy > far * far:
             return least
-    return min(least, discounted(np.hypot(dx, dy) - other - radius, factor))
-
-
-@inline
-def discounted(gap, factor):
-    """A clearance as escapes and evasion plans rank it: a shortfall below EVASION_TARGET divided by `factor`
-    (>= 1: `SafetyScene.later` for later samples, `agent_discount` for other agents), so a shortfall the agent
-    can still mend later, or shares with another agent, does not outweigh one it must mend now."""
-    if factor > 1.0 and gap < EVASION_TARGET:
-        return EVASION_TARGET - (EVASION_TARGET - gap) / factor
-    return gap
-
-
-@jit
-def least_clearance(points, centers, need, factor, later, width, height, own):
-    """The least discounted clearance (m) beyond what is needed of a trajectory `points` (S, 2) to `centers`
-    (S, T, 2) (each needing need[t], discounted by factor[t] * later[s]) and, for width > 0, the walls."""
-    least = np.inf
-    for s in range(points.shape[0]):
-        x, y = points[s, 0], points[s, 1]
-        if width > 0:
-            for g in (x - own, (width - x) - own, y - own, (height - y) - own):
-                least = min(least, discounted(g, later[s]))
-        for t in range(centers.shape[1]):
-            least = min(least, discounted(np.hypot(x - centers[s, t, 0], y - centers[s, t, 1]) - need[t], factor[t] * later[s]))
-    return least
+    return min(least, np.hypot(dx, dy) - other - radius)
 
 
 def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:
-    """The margin (as in `escapes`, to the moving obstacles) of flying u for one period and braking: what the
-    QP's answer keeps."""
+    """The margin (as in `escapes`) of flying u for one period and braking: what the QP's answer keeps."""
+    p = scene.params
+    pos = scene.base[row, :-1] + scene.m[:-1, None] * (u - scene.u_brake[row])
+    radius = scene.radii[row] + p.safety_gap
     if not len(scene.moving_radii):
         return np.inf
-    pos = scene.base[row, :-1] + scene.m[:-1, None] * (u - scene.u_brake[row])
-    need = scene.moving_radii + scene.radii[row] + scene.params.safety_gap
-    return least_clearance(pos, scene.moving_tracks, need, np.ones(len(need)), scene.later, 0.0, 0.0, 0.0)
+    dd = pos[:, None, :] - scene.moving_tracks
+    return float((np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius).min())
 
 
 @functools.lru_cache(maxsize=16)
@@ -647,10 +618,9 @@ def evasion_rows(dt: float, alpha: float, gain: float, steps: int, segments: int
     return r, m, rv, mv
 
 
-def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What agent `row` keeps clear of over the horizon: centres (S, T, 2) at the samples, the distance (T,)
-    each needs and how much less each one's shortfall counts (T,; `discounted`): the moving obstacles as
-    predicted, the static ones, the other agents braking."""
+def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """What agent `row` keeps clear of over the horizon: centres (S, T, 2) at the samples and the distance (T,)
+    each needs: the moving obstacles as predicted, the static ones, the other agents braking."""
     steps = len(scene.m) - 1
     own = scene.radii[row] + scene.params.safety_gap
     others = np.arange(len(scene.radii)) != row
@@ -658,17 +628,18 @@ def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray, 
                np.broadcast_to(scene.static_centers[None], (steps,) + scene.static_centers.shape),
                scene.base[others, :-1].transpose(1, 0, 2)]
     need = [scene.moving_radii + own, scene.static_radii + own, scene.radii[others] + own]
-    factor = np.ones(len(scene.moving_radii) + len(scene.static_radii) + int(others.sum()))
-    factor[len(factor) - int(others.sum()):] = scene.params.agent_discount
-    return np.ascontiguousarray(np.concatenate(centers, axis=1)), np.concatenate(need), factor
+    return np.concatenate(centers, axis=1), np.concatenate(need)
 
 
-def trajectory_margin(scene: SafetyScene, row: int, points: np.ndarray) -> float:
-    """The least clearance (m) beyond what is needed of agent `row`'s trajectory `points` (S, 2) to its
-    `surroundings` and the walls, discounted: negative where it comes closer than `safety_gap`."""
-    centers, need, factor = surroundings(scene, row)
-    return least_clearance(np.ascontiguousarray(points), centers, need, factor, scene.later, float(scene.arena[0]),
-                           float(scene.arena[1]), scene.radii[row] + scene.params.safety_gap)
+def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray, arena: tuple[float, float],
+                      own: float) -> float:
+    """The least clearance (m) beyond what is needed of a trajectory `points` (S, 2) to `centers` (S, T, 2) and
+    the walls: negative where it comes closer than `safety_gap`."""
+    d = points[:, None, :] - centers
+    gap = np.hypot(d[..., 0], d[..., 1]) - need
+    w, h = arena
+    walls = np.stack([points[:, 0], w - points[:, 0], points[:, 1], h - points[:, 1]], axis=-1) - own
+    return float(min(gap.min(initial=np.inf), walls.min()))
 
 
 def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarray,
@@ -684,18 +655,16 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     r, m, rv, mv = evasion_rows(d.dt, d.alpha, p.brake_gain, steps, k_seg, EVASION_HOLD)
     x0 = scene.axes[row]
     free, v_free = r @ x0, rv @ x0
-    centers, need, factor = surroundings(scene, row)
+    centers, need = surroundings(scene, row)
     own = scene.radii[row] + p.safety_gap
-    width, height = float(scene.arena[0]), float(scene.arena[1])
     best, best_margin = None, -np.inf
     for guess in guesses:
         plan = np.asarray(guess, dtype=float)
         for _ in range(EVASION_ROUNDS):
-            plan = _evasion_step(plan, free, v_free, m, mv, centers, need, factor, scene.later, own, scene.arena, hard,
-                                 u_nominal, d.a_max)
+            plan = _evasion_step(plan, free, v_free, m, mv, centers, need, own, scene.arena, hard, u_nominal, d.a_max)
             if plan is None:
                 break
-            margin = least_clearance(free + m @ plan, centers, need, factor, scene.later, width, height, own)
+            margin = trajectory_margin(free + m @ plan, centers, need, scene.arena, own)
             if margin > best_margin:
                 best, best_margin = plan, margin
             if margin >= EVASION_TARGET - 1e-6:
@@ -703,11 +672,10 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     return best, best_margin
 
 
-def _evasion_step(plan, free, v_free, m, mv, centers, need, factor, later, own, arena, hard, u_nominal, a_max):
+def _evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):
     """One linearisation of `evasion`: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2)
     and a shortfall s >= 0, every sample of the trajectory within EVASION_REACH of something kept behind the
-    tangent half-plane at it, EVASION_TARGET - s c beyond its clearance, c its `discounted` factor. None if the
-    solver refuses."""
+    tangent half-plane at it, EVASION_TARGET - s beyond its clearance. None if the solver refuses."""
     k_seg = len(plan)
     nv = 2 * k_seg + 1
     traj = free + m @ plan
@@ -719,7 +687,7 @@ def _evasion_step(plan, free, v_free, m, mv, centers, need, factor, later, own, 
         n = d[s_idx, t_idx] / dist[s_idx, t_idx, None]
         a = np.zeros((len(s_idx), nv))
         a[:, : 2 * k_seg] = (m[s_idx][:, :, None] * n[:, None, :]).reshape(len(s_idx), -1)
-        a[:, -1] = factor[t_idx] * later[s_idx]
+        a[:, -1] = 1.0
         rows.append(a)
         rhs.append(need[t_idx] + EVASION_TARGET - np.einsum("ij,ij->i", n, free[s_idx] - centers[s_idx, t_idx]))
     w, h = arena
@@ -729,7 +697,7 @@ def _evasion_step(plan, free, v_free, m, mv, centers, need, factor, later, own, 
             if len(near):
                 a = np.zeros((len(near), nv))
                 a[:, axis : 2 * k_seg : 2] = sign * m[near]
-                a[:, -1] = later[near]
+                a[:, -1] = 1.0
                 rows.append(a)
                 rhs.append(bound + EVASION_TARGET - sign * free[near, axis])
     normals, inner = input_polygon()

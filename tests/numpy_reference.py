@@ -20,7 +20,7 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_TARGET, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
+from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
                           braking_rows, classify, input_polygon, maneuver_rows)
 
 
@@ -445,10 +445,6 @@ def moving_constraints(scene: SafetyScene, row: int, modes: dict[int, tuple]) ->
     return out, chosen
 
 
-def discounted(gap: np.ndarray, factor: np.ndarray) -> np.ndarray:
-    return np.where((factor > 1.0) & (gap < EVASION_TARGET), EVASION_TARGET - (EVASION_TARGET - gap) / factor, gap)
-
-
 def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray, np.ndarray]:
     p, d = scene.params, scene.drone
     steps = len(scene.m) - 1
@@ -464,24 +460,21 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
     radius = scene.radii[row] + p.safety_gap
-    later = scene.later[:, None]  # (S, 1): against the circles' axis
     margin = np.full(pos.shape[:2], np.inf)
     if len(scene.moving_radii):
         dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
         gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.moving_radii - radius
-        margin = np.minimum(margin, discounted(gap, later).min(axis=(2, 3)))
+        margin = np.minimum(margin, gap.min(axis=(2, 3)))
     if len(scene.static_radii):
         dd = pos[:, :, :, None, :] - scene.static_centers
-        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius
-        margin = np.minimum(margin, discounted(gap, later).min(axis=(2, 3)))
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.static_radii - radius).min(axis=(2, 3)))
     others = np.arange(len(scene.radii)) != row
     if others.any():
         dd = pos[:, :, :, None, :] - scene.base[others, :-1].transpose(1, 0, 2)[None, None]
-        gap = np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius
-        margin = np.minimum(margin, discounted(gap, p.agent_discount * later).min(axis=(2, 3)))
+        margin = np.minimum(margin, (np.hypot(dd[..., 0], dd[..., 1]) - scene.radii[others] - radius).min(axis=(2, 3)))
     w, h = scene.arena
     walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
-    margin = np.minimum(margin, discounted(walls, later).min(axis=(2, 3)))
+    margin = np.minimum(margin, walls.min(axis=(2, 3)))
     best = margin.max(axis=0)  # for each input, its best hold
     return u, best
 

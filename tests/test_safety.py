@@ -2,7 +2,6 @@
 the real layer on the real drone model and checking the clearance in continuous time (ten sub-steps a tick)."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ ARENA = (15.0, 15.0)
 R = 0.2
 
 
-def fly(states, nominal, obstacles=np.zeros((0, 2)), radii=np.zeros(0), velocities=None, ticks=200, arena=ARENA, params=PARAMS):
+def fly(states, nominal, obstacles=np.zeros((0, 2)), radii=np.zeros(0), velocities=None, ticks=200, arena=ARENA):
     """Every agent through the layer each tick, on the same world state; returns (least agent-agent, agent-static,
     agent-moving, agent-wall surface clearance over the run, sampled at DT/10, and the statuses)."""
     velocities = np.zeros_like(obstacles) if velocities is None else velocities
@@ -29,7 +28,7 @@ def fly(states, nominal, obstacles=np.zeros((0, 2)), radii=np.zeros(0), velociti
     x, pos, vel = states.copy(), obstacles.copy(), velocities.copy()
     moving = np.hypot(*vel.T) > 0 if len(radii) else np.zeros(0, bool)
     for tick in range(ticks):
-        scene = SafetyScene(x, np.full(len(x), R), pos, vel, radii, arena, params, DRONE)
+        scene = SafetyScene(x, np.full(len(x), R), pos, vel, radii, arena, PARAMS, DRONE)
         u = np.empty((len(x), 2))
         for i in range(len(x)):
             u[i], status = safe_input(nominal(tick, i, x), scene, i, modes[i])
@@ -148,17 +147,16 @@ POCKET_VELOCITIES = np.array([[-0.1588, 0.1317], [-0.2633, -0.2938], [0.2015, -0
                               [-0.0644, 0.0983], [-0.3529, -0.2523]])
 
 
-@pytest.mark.parametrize("evade, discount", [(True, True), (False, True), (False, False)])
-def test_an_agent_in_a_closing_pocket_of_moving_obstacles_gets_out(evade, discount, monkeypatch):
-    # one input then braking does not get it out (it touched one in the bench); an evasion plan does, and so do
-    # the escapes' constant inputs once a shortfall 3 s ahead no longer outweighs one 0.5 s ahead
+@pytest.mark.parametrize("evade", [True, False])
+def test_an_agent_in_a_closing_pocket_of_moving_obstacles_gets_out_by_an_evasion_plan(evade, monkeypatch):
+    # one input then braking, and the escapes' constant inputs, do not get it out (it touched one in the bench);
+    # a planned sequence of inputs does, and keeps the gap
     if not evade:
         monkeypatch.setattr(safety, "evasion", lambda *args: (None, -math.inf))
-    params = PARAMS if discount else replace(PARAMS, urgent_horizon=math.inf)
     hold = lambda t, i, xs: -2.0 * (xs[i, 0:2] - POCKET_AGENT[0:2]) - 2.0 * xs[i, 2:4]  # it wants to stay put
-    worst, statuses = fly(POCKET_AGENT[None].copy(), hold, POCKET, POCKET_RADII, POCKET_VELOCITIES, ticks=40, params=params)
-    if discount:
-        assert worst["moving"] >= PARAMS.safety_gap - 1e-3 and ("evading" if evade else "escaping") in statuses
+    worst, statuses = fly(POCKET_AGENT[None].copy(), hold, POCKET, POCKET_RADII, POCKET_VELOCITIES, ticks=40)
+    if evade:
+        assert worst["moving"] >= PARAMS.safety_gap - 1e-3 and "evading" in statuses
     else:
         assert worst["moving"] < 0
 
@@ -175,7 +173,8 @@ def test_an_evasion_plan_flown_on_the_drone_model_keeps_the_margin_it_claims():
         x = step(x, plan[k] if k < len(plan) else -PARAMS.brake_gain * x[2:4])
         points.append(x[0:2])
         assert np.hypot(*x[2:4]) <= safety.SPEED_CAP + 1e-9
-    assert safety.trajectory_margin(scene, 0, np.array(points)) == pytest.approx(margin, abs=1e-9)
+    centers, need = safety.surroundings(scene, 0)
+    assert safety.trajectory_margin(np.array(points), centers, need, ARENA, R + PARAMS.safety_gap) == pytest.approx(margin, abs=1e-9)
 
 
 def test_moving_horizon_bounds_how_far_ahead_a_moving_obstacle_counts():
