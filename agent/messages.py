@@ -309,6 +309,9 @@ def difference(mine: Hello | None, theirs: Hello | None) -> str:
     return ", ".join(diff[:3]) + more if diff else "its fingerprint differs"
 
 
+_REFERENCE = object()  # Roster._derived's key of the swarm's fingerprint (no name is this object)
+
+
 class Roster:
     """Who is who, from the liveliness tokens of one role: agents (named by id), coordinators or worlds (one
     name each). Pure: the shells feed it token events and hellos.
@@ -322,6 +325,12 @@ class Roster:
         self._seq = 0
         self._live: dict = {}  # name -> {incarnation: (seq, fingerprint)}
         self._hellos: dict = {}  # (name, incarnation) -> Hello
+        self._changed()
+
+    def _changed(self) -> None:
+        """Forget what was derived from the tokens (asked per member and message, changed only by a token). One
+        new dict: a reader in another thread that computed from the old tokens fills the old one."""
+        self._derived: dict = {}  # name -> its bound incarnation (None: not alive); REFERENCE -> the fingerprint
 
     def appeared(self, name, incarnation: int, fingerprint_: str = "") -> bool:
         """A token appeared; True if another incarnation of `name` is alive (a duplicate)."""
@@ -329,6 +338,7 @@ class Roster:
         if incarnation not in live:
             self._seq += 1
             live[incarnation] = (self._seq, fingerprint_)
+            self._changed()
         return len(live) > 1
 
     def gone(self, name, incarnation: int) -> None:
@@ -337,10 +347,14 @@ class Roster:
         if not live:
             self._live.pop(name, None)
         self._hellos.pop((name, incarnation), None)
+        self._changed()
 
     def bound(self, name) -> int | None:
-        live = self._live.get(name)
-        return min(live, key=lambda i: live[i][0]) if live else None
+        derived = self._derived
+        if name not in derived:
+            live = self._live.get(name)
+            derived[name] = min(live, key=lambda i: live[i][0]) if live else None
+        return derived[name]
 
     def elder(self, name, incarnation: int) -> int | None:
         """A live incarnation of `name` older (smaller) than `incarnation`: who wins when two start at once."""
@@ -355,13 +369,16 @@ class Roster:
 
     def reference(self) -> str | None:
         """The swarm's fingerprint: the most common among bound members; a tie goes to the earliest's."""
-        votes: dict[str, list] = {}
-        for name, live in self._live.items():
-            seq, fp = live[self.bound(name)]
-            v = votes.setdefault(fp, [0, seq])
-            v[0] += 1
-            v[1] = min(v[1], seq)
-        return min(votes, key=lambda fp: (-votes[fp][0], votes[fp][1])) if votes else None
+        derived = self._derived
+        if _REFERENCE not in derived:
+            votes: dict[str, list] = {}
+            for name, live in self._live.items():
+                seq, fp = live[self.bound(name)]
+                v = votes.setdefault(fp, [0, seq])
+                v[0] += 1
+                v[1] = min(v[1], seq)
+            derived[_REFERENCE] = min(votes, key=lambda fp: (-votes[fp][0], votes[fp][1])) if votes else None
+        return derived[_REFERENCE]
 
     def fingerprint(self, name) -> str | None:
         b = self.bound(name)

@@ -282,6 +282,25 @@ def test_the_swarms_fingerprint_is_the_majoritys_and_the_odd_member_is_refused_n
     assert two.accepted_names() == {4}
 
 
+def test_who_is_bound_and_the_swarms_fingerprint_follow_every_token_once_asked():
+    r = Roster()
+    swarm, odd = hello(0, 1).fingerprint, hello(0, 1, v_max=1.2).fingerprint
+    assert r.bound(0) is None and r.reference() is None  # asked before anything is alive
+    r.appeared(0, 10, odd)
+    assert r.bound(0) == 10 and r.reference() == odd and r.accepted(0)
+    for a in (1, 2):
+        r.appeared(a, 20 + a, swarm)
+    assert r.reference() == swarm and not r.accepted(0) and r.accepted_names() == {1, 2}
+    r.appeared(0, 5, swarm)  # a second incarnation: the first keeps its place
+    assert r.bound(0) == 10
+    r.gone(0, 10)
+    assert r.bound(0) == 5 and r.accepted(0, 5) and r.accepted_names() == {0, 1, 2}
+    r.gone(1, 21)
+    r.gone(2, 22)
+    r.gone(0, 5)
+    assert r.bound(0) is None and r.reference() is None and r.accepted_names() == set()
+
+
 OTHER_VALUE = {"plan_goal": "target", "beta_mode": "replace", "connectivity": 4}  # where a nudged value is not allowed
 
 
@@ -306,5 +325,5 @@ def test_waiting_messages_are_retried_then_dropped():
     assert w.hold("a", 0.0) == [] and w.hold("b", 0.5) == [] and w.hold("c", 0.6) == ["a"]
     taken = []
     assert w.retry(lambda item: taken.append(item) if item == "b" else WAIT, 0.9) == []
-    assert taken == ["b"] and len(w) == 1
-    assert w.expired(1.7) == ["c"] and len(w) == 0
+    assert taken == ["b"] and len(w) == 1 and w.next_expiry() == 1.6  # when the oldest left ("c") is due
+    assert w.expired(1.7) == ["c"] and len(w) == 0 and w.next_expiry() is None
