@@ -29,6 +29,7 @@ from world.messages import WorldState
 from world.wire import WAIT, MessageError, Waiting
 
 log = logging.getLogger("hunt")
+IDLE = 0.05  # s: the longest the serving loop waits for an event with no deadline due
 
 
 class Duplicate(RuntimeError):
@@ -84,7 +85,7 @@ class Coordinator(Shell):
     def serve(self, stopper: Stopper) -> None:
         while not stopper.stopped:
             try:
-                kind, item = self.events.get(timeout=0.005)
+                kind, item = self.events.get(timeout=self._idle(time.monotonic()))
             except queue.Empty:
                 self._deadlines()
                 continue
@@ -233,6 +234,20 @@ class Coordinator(Shell):
         accepted = self.agents.accepted_names()
         self.rounds.world(w.tick, [a for a in listed if a in accepted], w.arena)
         return None
+
+    def _idle(self, now: float) -> float:
+        """How long to wait for the next event: until `_deadlines` has something to do (a millisecond after it,
+        as its tests are strict), at most `IDLE` (then the stopper is looked at)."""
+        due = [self.waiting.next_expiry()]
+        r = self.rounds
+        if r.round is not None:
+            due.append(self.last_op + self.lease)
+            if not self.lockstep and r.silent():
+                due.append(self.round_started + self.silent_after)
+            if not self.lockstep and r.holder is not None:
+                due.append(self.holder_since + self.turn_timeout)
+        soonest = min((t for t in due if t is not None), default=now + IDLE)
+        return min(IDLE, max(0.0, soonest - now) + 1e-3)
 
     def _deadlines(self) -> None:
         now = time.monotonic()

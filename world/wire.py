@@ -231,6 +231,10 @@ class Waiting:
                 self._items.append((since, item))
         return expired
 
+    def next_expiry(self) -> float | None:
+        """When the oldest item has waited `patience` (the caller's clock), or None if nothing waits."""
+        return self._items[0][0] + self.patience if self._items else None
+
     def expired(self, now: float) -> list:
         """The items that waited longer than `patience`, removed (to drop)."""
         old = [item for since, item in self._items if now - since > self.patience]
