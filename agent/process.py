@@ -342,7 +342,7 @@ class AgentProcess(Shell):
             mine = self.agents.accepted(self.agent_id, self.me)
             why = {a: self.agents.why_refused(a) for a in refused}
             own_why = self.agents.why_refused(self.agent_id, self.hello) if not mine else ""
-            can_say = self.agents.can_say_why(self.agent_id, self.hello)
+            can_say = self.agent_id not in members and self.agents.can_say_why(self.agent_id, self.hello)
         if self.agent_id not in members:
             # refused: one line, once a peer's hello can say how we differ (the peers say it when we appear)
             since = self._refused_since = self._refused_since or time.monotonic()
