@@ -370,6 +370,19 @@ def test_a_lost_answer_costs_a_lockstep_tick_half_a_second_not_ten(net):
     assert took < 0.3 + 2.0 and summary["aborted"] is None
 
 
+def test_a_hover_of_an_earlier_episode_that_comes_before_its_agents_token_is_late_not_dropped(net):
+    """A world started under a hovering swarm: a hover setpoint of the last episode can beat its agent's token."""
+    from world.process import WorldProcess
+
+    keys = Keys(prefix())
+    agent = net()
+    sim = Simulator(generate("static", 0, 1, 0))
+    with WorldProcess(net(), keys, sim, lockstep=True, hold=0.0, time_limit=1.0) as proc:
+        hover = Setpoint(0, 40, 0.0, 0.0, 0.0, 1.0, "hover", proc.episode - 1, 7).pack()
+        assert wait_until(lambda: agent.put(keys.setpoint(0), hover) or proc.late > 0, 5.0)
+        assert proc.drops.count == 0
+
+
 # --- the real processes ------------------------------------------------------------------------------------
 
 def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fresh_one(tmp_path):

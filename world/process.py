@@ -194,13 +194,12 @@ class WorldProcess(Shell):
             return
         with self._lock:
             why = None
-            if not self.agents.accepted(sp.agent_id, sp.incarnation):
+            if sp.episode < self.episode:  # an answer to (or hover after) an earlier episode, maybe before its token
+                self.late += 1
+            elif not self.agents.accepted(sp.agent_id, sp.incarnation):
                 why = f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
-            elif sp.episode != self.episode:
-                if sp.episode < self.episode:  # a member's answer to (or hover after) an earlier episode
-                    self.late += 1
-                else:
-                    why = f"a setpoint of episode {sp.episode}"
+            elif sp.episode > self.episode:
+                why = f"a setpoint of episode {sp.episode}"
             elif sp.tick > self._tick:
                 why = f"a setpoint for tick {sp.tick}, not yet published"
             elif sp.tick == self._tick and sp.agent_id not in self._answers:
