@@ -379,8 +379,17 @@ def test_a_hover_of_an_earlier_episode_that_comes_before_its_agents_token_is_lat
     sim = Simulator(generate("static", 0, 1, 0))
     with WorldProcess(net(), keys, sim, lockstep=True, hold=0.0, time_limit=1.0) as proc:
         hover = Setpoint(0, 40, 0.0, 0.0, 0.0, 1.0, "hover", proc.episode - 1, 7).pack()
-        assert wait_until(lambda: agent.put(keys.setpoint(0), hover) or proc.late > 0, 5.0)
+        assert wait_until(lambda: agent.put(keys.setpoint(0), hover) or len(proc.waiting) > 0, 5.0)
+        token = agent.liveliness().declare_token(keys.alive_agent(0, 7, FP))
+        assert wait_until(lambda: len(proc.waiting) == 0 and proc.late > 0, 5.0)
         assert proc.drops.count == 0
+        late = proc.late
+        stranger = Setpoint(3, 40, 0.0, 0.0, 0.0, 1.0, "hover", proc.episode - 1, 9).pack()  # nobody vouches for it
+        agent.put(keys.setpoint(3), stranger)
+        assert wait_until(lambda: len(proc.waiting) == 1, 5.0)
+        time.sleep(proc.waiting.patience + 0.1)
+        token.undeclare()  # the next token event finds it waited in vain
+        assert wait_until(lambda: proc.drops.count == 1, 5.0) and proc.late == late
 
 
 # --- the real processes ------------------------------------------------------------------------------------

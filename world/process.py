@@ -82,7 +82,7 @@ class WorldProcess(Shell):
         self._refused_noted: set = set()
         self._refused_since: dict = {}  # (agent, incarnation) -> when it was first seen refused
         self.counts: dict[str, dict] = {}  # "agent <id>" / "coordinator" -> its drop counts (from its messages)
-        self.waiting = Waiting()  # hellos, statuses, round records that came before their sender's token
+        self.waiting = Waiting()  # hellos, statuses, round records, old setpoints that came before their sender's token
         self.aborted: str | None = None
         liveliness = session.liveliness()
         self._pub = session.declare_publisher(keys.world_state)
@@ -164,14 +164,22 @@ class WorldProcess(Shell):
 
     def _take(self, entry):
         """(Under the lock.) A hello for the refusal lines; an agent's status or the coordinator's round record
-        for the drop counts they carry (nothing else is read from them); WAIT while the sender's token may still
-        be on its way."""
+        for the drop counts they carry (nothing else is read from them); a member's setpoint of an earlier
+        episode counted late; WAIT while the sender's token may still be on its way."""
         kind, key, msg = entry
         if kind == "hello":
             why = self.agents.hello(msg)
             if why not in (None, WAIT):
                 self.drops.drop(key, why)
             return why
+        if kind == "setpoint":
+            if self.agents.accepted(msg.agent_id, msg.incarnation):
+                self.late += 1
+                return None
+            if self.agents.incarnations(msg.agent_id):
+                self.drops.drop(key, f"agent {msg.agent_id} incarnation {msg.incarnation} is not a member")
+                return None
+            return WAIT
         if kind == "status":
             live = self.agents.incarnations(msg.agent_id)
             if self.agents.bound(msg.agent_id) == msg.incarnation:
@@ -192,11 +200,12 @@ class WorldProcess(Shell):
         sp = self.drops.read(sample, Setpoint.unpack, Keys.not_own)
         if sp is None:
             return
+        if sp.episode < self.episode:  # an answer to (or hover after) an earlier episode: it may beat its token
+            self._offer(("setpoint", str(sample.key_expr), sp))
+            return
         with self._lock:
             why = None
-            if sp.episode < self.episode:  # an answer to (or hover after) an earlier episode, maybe before its token
-                self.late += 1
-            elif not self.agents.accepted(sp.agent_id, sp.incarnation):
+            if not self.agents.accepted(sp.agent_id, sp.incarnation):
                 why = f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
             elif sp.episode > self.episode:
                 why = f"a setpoint of episode {sp.episode}"
