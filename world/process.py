@@ -53,6 +53,10 @@ class Duplicate(RuntimeError):
     """Another world is running under this prefix; one line for the user."""
 
 
+def not_member(sp: Setpoint) -> str:
+    return f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
+
+
 class WorldProcess(Shell):
     def __init__(self, session, keys: Keys, source: WorldSource, lockstep: bool, hold: float,
                  time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0,
@@ -177,7 +181,7 @@ class WorldProcess(Shell):
                 self.late += 1
                 return None
             if self.agents.incarnations(msg.agent_id):
-                self.drops.drop(key, f"agent {msg.agent_id} incarnation {msg.incarnation} is not a member")
+                self.drops.drop(key, not_member(msg))
                 return None
             return WAIT
         if kind == "status":
@@ -206,7 +210,7 @@ class WorldProcess(Shell):
         with self._lock:
             why = None
             if not self.agents.accepted(sp.agent_id, sp.incarnation):
-                why = f"agent {sp.agent_id} incarnation {sp.incarnation} is not a member"
+                why = not_member(sp)
             elif sp.episode > self.episode:
                 why = f"a setpoint of episode {sp.episode}"
             elif sp.tick > self._tick:
