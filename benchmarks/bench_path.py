@@ -39,13 +39,17 @@ def pct(v, qs=(50, 90, 99)) -> str:
     return " ".join(f"{np.percentile(v, q):7.2f}" for q in qs) if len(v) else "      -" * len(qs)
 
 
-def main() -> None:
-    trace = tempfile.mkdtemp(prefix="hunt-path-")
-    env = dict(os.environ, HUNT_TRACE=trace,
-               PYTHONPATH=os.pathsep.join([os.path.join(HERE, "path_trace")] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
-    run = subprocess.run([HUNT, "sim", *sys.argv[1:]], env=env, capture_output=True, text=True)
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="hunt-path-") as trace:
+        env = dict(os.environ, HUNT_TRACE=trace,
+                   PYTHONPATH=os.pathsep.join([os.path.join(HERE, "path_trace")] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+        run = subprocess.run([HUNT, "sim", *sys.argv[1:]], env=env, capture_output=True, text=True)
+        r = records(trace)
+    if run.returncode != 0 or len(r["world"]) != 1 or len(r["coordinator"]) != 1:
+        print(f"bench_path: error: hunt sim exited {run.returncode} with no trace of one world and one coordinator: "
+              + (run.stderr.strip().splitlines() or [""])[-1], file=sys.stderr)
+        return 1
     print("\n".join(run.stdout.strip().splitlines()[-2:]))
-    r = records(trace)
     (world,) = r["world"]
     published = {int(x[1]): (int(x[2]), int(x[3])) for x in world if x[0] == "publish"}
     arrived = {}
@@ -121,7 +125,8 @@ def main() -> None:
     print("\nCPU per tick (ms): process, of it the traced callback + answer")
     for k, (whole, traced) in sorted(cpu.items()):
         print(f"  {k:12s} {whole * MS:6.2f}" + (f"   {traced * MS:6.2f}" if traced is not None else ""))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
