@@ -16,6 +16,7 @@ import logging
 import queue
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -236,40 +237,60 @@ class Coordinator(Shell):
         return None
 
     def _idle(self, now: float) -> float:
-        """How long to wait for the next event: until `_deadlines` has something to do (a millisecond after it,
-        as its tests are strict), at most `IDLE` (then the stopper is looked at)."""
-        due = [self.waiting.next_expiry()]
+        """How long to wait for the next event: until the soonest of `_timers` (a millisecond after it, as its
+        tests are strict), at most `IDLE` (then the stopper is looked at)."""
+        soonest = min((due for due, _ in self._timers()), default=now + IDLE)
+        return min(IDLE, max(0.0, soonest - now) + 1e-3)
+
+    def _timers(self) -> list[tuple[float, Callable[[float], bool]]]:
+        """Every deadline the serving loop keeps, as (when it falls due, what to do then), in the order
+        `_deadlines` acts on them. One list for both: `_idle` sleeps until the soonest, so a deadline added here
+        is never acted on late. An action that returns True has reset the round and ends the pass."""
+        timers = []
+        expiry = self.waiting.next_expiry()
+        if expiry is not None:
+            timers.append((expiry, self._expire_waiting))
         r = self.rounds
         if r.round is not None:
-            due.append(self.last_op + self.lease)
+            timers.append((self.last_op + self.lease, self._clear_table))
             if not self.lockstep and r.silent():
-                due.append(self.round_started + self.silent_after)
-            if not self.lockstep and r.holder is not None:
-                due.append(self.holder_since + self.turn_timeout)
-        soonest = min((t for t in due if t is not None), default=now + IDLE)
-        return min(IDLE, max(0.0, soonest - now) + 1e-3)
+                timers.append((self.round_started + self.silent_after, self._skip_silent))
+            if not self.lockstep and r.holder is not None and r.holder == self._seen_holder:
+                timers.append((self.holder_since + self.turn_timeout, self._skip_slow_turn))
+        return timers
 
     def _deadlines(self) -> None:
         now = time.monotonic()
+        for due, act in self._timers():
+            if now > due and act(now):
+                return
+        r = self.rounds
+        if not self.lockstep and r.round is not None and r.holder != self._seen_holder:
+            self._seen_holder, self.holder_since = r.holder, now
+
+    def _expire_waiting(self, now: float) -> bool:
         for entry in self.waiting.expired(now):
             self._answer(self._refuse(entry, "waited in vain"))
+        return False
+
+    def _clear_table(self, now: float) -> bool:
+        log.info("no claims for %.1f s: the table is cleared", self.lease)
+        self._answer(self.rounds.reset(now))
+        return True
+
+    def _skip_silent(self, now: float) -> bool:
         r = self.rounds
-        if r.round is not None and now - self.last_op > self.lease:
-            log.info("no claims for %.1f s: the table is cleared", self.lease)
-            self._answer(r.reset(now))
-            return
-        if self.lockstep or r.round is None:
-            return
-        if now - self.round_started > self.silent_after:
-            for agent in sorted(r.silent()):
-                log.info("round %d: agent %d silent for %.0f ms, skipped", r.round, agent, 1e3 * self.silent_after)
-                self._answer(r.drop(agent, release=False, why="silent", now=now))
-        holder = r.holder
-        if holder is not None and holder == self._seen_holder and now - self.holder_since > self.turn_timeout:
-            log.info("round %d: agent %d held its turn too long, skipped", r.round, holder)
-            self._answer(r.drop(holder, release=False, why="slow turn", now=now))
-        if r.holder != self._seen_holder:
-            self._seen_holder, self.holder_since = r.holder, now
+        for agent in sorted(r.silent()):
+            log.info("round %d: agent %d silent for %.0f ms, skipped", r.round, agent, 1e3 * self.silent_after)
+            self._answer(r.drop(agent, release=False, why="silent", now=now))
+        return False
+
+    def _skip_slow_turn(self, now: float) -> bool:
+        r = self.rounds
+        if r.holder is not None and r.holder == self._seen_holder:  # the holder the timer was set for
+            log.info("round %d: agent %d held its turn too long, skipped", r.round, r.holder)
+            self._answer(r.drop(r.holder, release=False, why="slow turn", now=now))
+        return False
 
     def _publish(self) -> None:
         """Put the records of the rounds that closed (the recorder sees puts only), with the drop counts."""
