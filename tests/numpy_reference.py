@@ -24,6 +24,12 @@ from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CA
                           braking_rows, classify, input_polygon, maneuver_rows)
 
 
+def arctan2(y, x):
+    """The C library's atan2, element by element, which the compiled kernels call (numpy's own vectorised
+    arctan2 may differ from it in the last bit, as numpy 2.4's does)."""
+    return np.vectorize(math.atan2, otypes=[float])(y, x)
+
+
 # --- agent/costgrid.py -------------------------------------------------------------------------------------
 
 def occupancy(grid, centers, radii, inflate):
@@ -212,6 +218,9 @@ def extract(j, start, j_t, j_s, goal=None, connectivity=4):
             break
         tied = np.flatnonzero(vals <= best_val + 1e-9)
         if len(tied) > 1:
+            rest = vals[tied] - cost[tied]
+            tied = tied[rest <= rest.min() + 1e-9]
+        if len(tied) > 1:
             togo = padded[-1, cand[tied, 0] + 1, cand[tied, 1] + 1]
             tied = tied[(togo <= togo.min() + 1e-9) | ~np.isfinite(togo)]
         if goal is not None and len(tied) > 1:
@@ -302,7 +311,7 @@ def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
     rel = states - target
     px, py, vx, vy, ax, ay = rel.T
     r = np.maximum(np.hypot(px, py), 1e-6)
-    phi = np.arctan2(py, px)
+    phi = arctan2(py, px)
     rdot = (px * vx + py * vy) / r
     r2 = r**2
     phidot = (px * vy - py * vx) / r2
