@@ -122,12 +122,15 @@ def extract(
     j: np.ndarray, start: np.ndarray, j_t: float, j_s: float, goal: tuple[int, int] | None = None, connectivity: int = 4
 ) -> np.ndarray | None:
     """Forward search of eq. 29: at each layer the action attaining the minimum of eq. 28. Waiting now and
-    moving later often cost the same; such ties go to the action whose cell is nearer the goal by the
-    wavefront (J at t_f), so the agent makes progress now instead of putting it off beyond the receding
-    window (a cell the wavefront cannot rank, reserved or cut off at t_f, stays in the tie, else an agent
-    whose way passes a settled neighbour's cells waits for ever); then to the cell nearer the goal in a
-    straight line (of the many equal staircases, the one that hugs the straight line, the same one every
-    tick); then by action order (stay, +x, -x, +y, -y). A path stops at a dead end by staying."""
+    moving later often cost the same; such ties go first to the action that leaves the least cost after it
+    (the move, which pays its step now), so the agent makes progress now instead of putting it off beyond the
+    receding window. The wavefront at t_f cannot decide that: it leaves out the margin costs, so it may rank
+    the agent's own cell nearer than the first cell of the cheaper way round, and the agent waits every tick.
+    Then to the cell nearer the goal by the wavefront (a cell it cannot rank, reserved or cut off at t_f,
+    stays in the tie, else an agent whose way passes a settled neighbour's cells waits for ever); then to
+    the cell nearer the goal in a straight line (of the many equal staircases, the one that hugs the straight
+    line, the same one every tick); then by action order (stay, +x, -x, +y, -y). A path stops at a dead end
+    by staying."""
     gx, gy = (-1, -1) if goal is None else (int(goal[0]), int(goal[1]))
     path = _extract(np.ascontiguousarray(j, dtype=np.float64), int(start[0]), int(start[1]), actions(connectivity),
                     action_costs(connectivity, j_t, j_s), gx, gy, goal is not None)
@@ -153,11 +156,19 @@ def _extract(j, sx, sy, moves, costs, gx, gy, has_goal):
             for m in range(n, layers):
                 path[m] = path[n - 1]
             break
-        count = 0
+        count, rest = 0, np.inf
         for a in range(len(moves)):
             if vals[a] <= best + 1e-9:
                 tied[count] = a
                 count += 1
+                rest = min(rest, vals[a] - costs[a])
+        if count > 1:  # the least cost left after this step: of equal paths, the one that moves now
+            kept = 0
+            for k in range(count):
+                if vals[tied[k]] - costs[tied[k]] <= rest + 1e-9:
+                    tied[kept] = tied[k]
+                    kept += 1
+            count = kept
         if count > 1:  # nearer the goal by J at t_f; a cell it cannot rank (cut off or reserved at t_f) stays tied
             near = np.inf
             for k in range(count):
