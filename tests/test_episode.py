@@ -2,13 +2,22 @@ import json
 import subprocess
 import sys
 
+import math
+
+import numpy as np
 import pytest
 
+from agent import hunter as hunter_module
+from agent.dynamics import acceleration_to_setpoint
+from agent.hunter import Hunter
 from agent.params import Params
+from agent.safety import safe_input
+from coordinator.table import ReservationTable
 from tools.cli import main
 from tools.episode import run_mpc
 from world import generator as sc
 from world import scenario_file
+from world.messages import Ring, WorldState
 
 EXAMPLES = "examples/scenarios"
 
@@ -32,15 +41,32 @@ def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it()
     assert s["captured"] and s["collisions"] == 0, s
 
 
-@pytest.mark.parametrize("seed", [9023, 9083])
-def test_agents_cut_off_by_a_gap_the_grid_closes_get_through_it(seed):
+def test_agents_cut_off_by_a_gap_the_grid_closes_get_through_it():
     # static-50 seed 9023: a fence of obstacles round the target whose gaps (~0.6-0.8 m) the grid closes at
-    # hard_margin; every plan found no way but through an obstacle's cells and the agents hovered for 30 s.
-    # Seed 9083: two agents whose grid has no way out even at rescue_margin braked in place for 30 s; now
-    # they encircle (beta and the safety layer guarding) and slide through the gap the grid cannot see
-    s = run("static", 50, seed)
+    # hard_margin; every plan found no way but through an obstacle's cells and the agents hovered for 30 s
+    s = run("static", 50, 9023)
     assert s["captured"] and s["collisions"] == 0, s
     assert s["min_obstacle_clearance"] >= 0.049
+
+
+def test_a_planner_the_grid_walls_in_encircles_instead_of_braking_in_place(monkeypatch):
+    # static-50 seed 9083 (before 5acc3e4 sent its agents another way): two agents whose grid had no way out
+    # even at rescue_margin braked in place for 30 s; encircling (beta and the safety layer guarding) they slid
+    # through the gap the grid cannot see. Here an agent at rest plans (an obstacle lies on its way) and finds
+    # no path: it must fly the encirclement law through the safety layer, not hover
+    target, states = np.array([7.5, 7.5]), np.zeros((1, 6))
+    states[0, 0:2] = (3.0, 7.5)
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       np.array([[5.0, 7.5]]), np.zeros((1, 2)), np.array([0.5]), np.arange(1), states, np.full(1, 0.2))
+    hunter = Hunter(0)
+    intent = hunter.prepare(world)
+    assert intent.mode == "plan"
+    monkeypatch.setattr(hunter_module.planner, "plan", lambda *args, **kwargs: None)
+    setpoint = hunter.act(world, intent, ReservationTable()).setpoint
+    u, _ = safe_input(Hunter._encircle(world, intent.forecast, 0), intent.forecast.safety_scene(), 0, {})
+    roll, pitch, _ = acceleration_to_setpoint(u)
+    assert setpoint.mode == "encircle" and (setpoint.roll, setpoint.pitch) == (roll, pitch)
+    assert pitch > 5.0  # towards the slot at full tilt, where braking from rest would give none
 
 
 def test_simultaneity_cost_brings_the_agents_in_together():
