@@ -70,9 +70,10 @@ def test_a_path_past_cells_reserved_only_at_t_f_moves_now_instead_of_waiting():
 
 def test_a_path_whose_cheaper_way_round_the_wavefront_ranks_farther_moves_now():
     # a settled neighbour (reserved cells) between the agent and its goal: the short way below it runs through
-    # an obstacle's margin band, so the cheaper way is above. The wavefront at t_f leaves the margin out and ranks the
-    # agent's own cell nearer than the first cell of the way above; a tie between "up now" and "up later" that
-    # it decides waits every tick (static-30 seed 30 waited 40 s so). The move, which pays its step now, wins.
+    # an obstacle's margin band, so the cheaper way is above. The wavefront at t_f leaves the margin out and
+    # ranks the agent's own cell nearer than the first cell of the way above; a tie between "up now" and "up
+    # later" that it decides waits every tick (static-30 seed 30 waited 40 s so). The move, which pays its step
+    # now, wins.
     layers = 16
     cost = np.zeros((layers, 12, 10))
     cost[:, 3:8, 0:2] = cg.BLOCKED

@@ -202,10 +202,10 @@ def test_started_before_the_world_the_drones_wait_then_fly_and_hunt_stop_from_an
     assert all(f["time"] - stop_at < 6.0 for f in result["flights"]) and result["collisions"] == 0
     # every drone waited on the ground at first, and none armed before world states and poses flowed. Whether
     # the bridge's first word comes before the world's first state is a race of start times (the radio's links
-    # against the agents' ~1.3 s start), not a property of the bridge: a fresh clone's CI lost it once
+    # against the agents' ~1.3 s start), not a property of the bridge: a fresh clone's test run lost it
     first_world = next(t for t, k, _ in heard if k == "world")
-    first_radio = next(d for _, k, d in heard if k == "radio")
-    assert all(x["state"] == "waiting" for x in first_radio["drones"])
+    first_radio = next((d for _, k, d in heard if k == "radio"), None)
+    assert first_radio is not None and all(x["state"] == "waiting" for x in first_radio["drones"])
     armed = next(t for t, k, d in heard if k == "radio" and any(x["state"] == "arming" for x in d["drones"]))
     assert armed - first_world > 1.0  # after the poses streamed and the Kalman filter was reset
     assert leftovers(tag) == [] and "Traceback" not in err
