@@ -153,15 +153,23 @@ def _level_costs(levels, value):
 
 
 def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_diag: float,
-                       near: tuple[int, int, int] | None = None) -> np.ndarray:
+                       near: tuple[int, int, int] | None = None, toll: np.ndarray | None = None) -> np.ndarray:
     """Cost-to-seeds through free cells (seeds count as free) with 8-connected steps weighted w_axis and
-    w_diag: Dijkstra on the grid, its priority queue two first-in-first-out queues (one per step weight:
-    cells leave in order of cost, so each queue is sorted by itself). Every correct Dijkstra gives the same
-    floating-point sums (a cell's is its cheapest settled neighbour's plus one step): scipy's on the grid
-    graph too, to the bit. `near` (x, y, r): only the cells within r of cell (x, y) along each axis are needed;
-    the search stops once they are all settled (their costs are final then), the others left too high."""
+    w_diag, and a step into a cell costing that cell's `toll` (nx, ny) more (the margin band's cost per layer;
+    tolls take one value besides 0): Dijkstra on the grid, its priority queue four first-in-first-out queues
+    (one per step weight, toll or none: cells leave in order of cost, so each queue is sorted by itself). Every
+    correct Dijkstra gives the same floating-point sums (a cell's is its cheapest settled neighbour's plus one
+    step, step weight and toll added first): scipy's on the grid graph too, to the bit. `near` (x, y, r): only
+    the cells within r of cell (x, y) along each axis are needed; the search stops once they are all settled
+    (their costs are final then), the others left too high."""
     sx, sy, radius = (-1, -1, -1) if near is None else near
-    return _dijkstra(free | seeds, seeds, float(w_axis), float(w_diag), int(sx), int(sy), int(radius))
+    passable = free | seeds
+    levels = np.zeros(0) if toll is None else np.unique(toll[passable & (toll != 0)])
+    if len(levels) > 1:
+        raise ValueError(f"tolls take one value besides 0, got {levels.tolist()}")
+    toll_value = float(levels[0]) if len(levels) else 0.0
+    tolled = np.zeros(passable.shape, dtype=np.bool_) if toll is None else (toll != 0)
+    return _dijkstra(passable, seeds, float(w_axis), float(w_diag), tolled, toll_value, int(sx), int(sy), int(radius))
 
 
 @jit
@@ -179,7 +187,7 @@ def _unpadded(flat, nx, ny):
 
 
 @jit
-def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
+def _dijkstra(passable, seeds, w_axis, w_diag, tolled, toll_value, sx, sy, radius):
     nx, ny = passable.shape
     row = ny + 2
     x0, x1, y0, y1 = max(sx - radius, 0), min(sx + radius + 1, nx), max(sy - radius, 0), min(sy + radius + 1, ny)
@@ -189,27 +197,30 @@ def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
             for y in range(y0, y1):
                 wanted += passable[x, y]
     steps = np.array([row, -row, 1, -1, row + 1, row - 1, -row + 1, -row - 1])  # the axes, then the diagonals
+    weights = np.array([w_axis, w_diag, w_axis + toll_value, w_diag + toll_value])  # queue q's step cost
     open_ = _padded(passable)
+    toll_at = _padded(tolled)
     dist = np.full(open_.shape[0], np.inf)
     seed_cells = np.flatnonzero(_padded(seeds))
     size = open_.shape[0] * 4 + 1
-    axis_key, axis_cell = np.empty(size), np.empty(size, dtype=np.int64)
-    diag_key, diag_cell = np.empty(size), np.empty(size, dtype=np.int64)
-    a_head = a_tail = d_head = d_tail = s_head = 0
+    key, cell = np.empty((4, size)), np.empty((4, size), dtype=np.int64)
+    head, tail = np.zeros(4, dtype=np.int64), np.zeros(4, dtype=np.int64)
+    s_head = 0
     for c in seed_cells:
         dist[c] = 0.0
     while True:
-        if s_head < seed_cells.shape[0]:  # the seeds first (cost 0), then the cheaper queue head
+        if s_head < seed_cells.shape[0]:  # the seeds first (cost 0), then the cheapest queue head
             c, d = seed_cells[s_head], 0.0
             s_head += 1
-        elif a_head < a_tail and (d_head == d_tail or axis_key[a_head] <= diag_key[d_head]):
-            c, d = axis_cell[a_head], axis_key[a_head]
-            a_head += 1
-        elif d_head < d_tail:
-            c, d = diag_cell[d_head], diag_key[d_head]
-            d_head += 1
         else:
-            break
+            q = -1
+            for k in range(4):  # the first of equal heads, as the two queues of old (axis before diagonal)
+                if head[k] < tail[k] and (q < 0 or key[k, head[k]] < key[q, head[q]]):
+                    q = k
+            if q < 0:
+                break
+            c, d = cell[q, head[q]], key[q, head[q]]
+            head[q] += 1
         if d > dist[c] or not open_[c]:  # already settled at a lower cost (or a seed settled twice)
             continue
         open_[c] = False
@@ -221,20 +232,22 @@ def _dijkstra(passable, seeds, w_axis, w_diag, sx, sy, radius):
                     break
         # offer the step's cost to the open neighbours; the improved ones join their step's queue (written out,
         # not a helper: arrays passed to a helper per cell cost their reference counting, a sixth of the search)
-        cost = d + w_axis
+        q = 2 if toll_at[c] else 0
+        cost = d + weights[q]
         for k in range(4):
             n = c + steps[k]
             if open_[n] and cost < dist[n]:
                 dist[n] = cost
-                axis_key[a_tail], axis_cell[a_tail] = cost, n
-                a_tail += 1
-        cost = d + w_diag
+                key[q, tail[q]], cell[q, tail[q]] = cost, n
+                tail[q] += 1
+        q += 1
+        cost = d + weights[q]
         for k in range(4, 8):
             n = c + steps[k]
             if open_[n] and cost < dist[n]:
                 dist[n] = cost
-                diag_key[d_tail], diag_cell[d_tail] = cost, n
-                d_tail += 1
+                key[q, tail[q]], cell[q, tail[q]] = cost, n
+                tail[q] += 1
     return _unpadded(dist, nx, ny)
 
 
@@ -242,13 +255,13 @@ class GridGraph:
     """The cells free at t_f, shared by every agent's wavefronts in a tick; `distances` is `weighted_wavefront`
     with some of them removed."""
 
-    def __init__(self, free: np.ndarray, w_axis: float, w_diag: float) -> None:
-        self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
+    def __init__(self, free: np.ndarray, w_axis: float, w_diag: float, toll: np.ndarray | None = None) -> None:
+        self.free, self.w_axis, self.w_diag, self.toll = free, w_axis, w_diag, toll
 
     def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None,
                   near: tuple[int, int, int] | None = None) -> np.ndarray:
         free = self.free if removed is None else self.free & ~removed
-        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag, near)
+        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag, near, self.toll)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -373,16 +386,18 @@ def _min(a, b):
 
 def final_layer(
     free: np.ndarray, goal: np.ndarray, j_t: float, j_s: float, connectivity: int = 4, graph: "GridGraph | None" = None,
-    near: tuple[int, int, int] | None = None,
+    near: tuple[int, int, int] | None = None, toll: np.ndarray | None = None,
 ) -> np.ndarray:
-    """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs. With
-    connectivity 8 and a `graph` built on a larger free mask, the cells missing from `free` are removed.
+    """J(t_f): the wavefront from the goal (Algorithm 1, step 3) in units of eq. 27's step costs, and with
+    `toll` (the last layer's cell costs) the cost of each cell stepped into too. With connectivity 8 and a
+    `graph` built on a larger free mask (and the same toll), the cells missing from `free` are removed.
     `near`: only the cells there are needed (`weighted_wavefront`)."""
-    if connectivity == 4:
-        return wavefront(free, goal) * (j_s + j_t)
-    if graph is not None:
+    if graph is not None and connectivity == 8:
         return graph.distances(goal, graph.free & ~free, near)
-    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t, near)
+    if connectivity == 4 and toll is None:
+        return wavefront(free, goal) * (j_s + j_t)
+    w_diag = SQRT2 * j_s + j_t if connectivity == 8 else INF
+    return weighted_wavefront(free, goal, j_s + j_t, w_diag, near, toll)
 
 
 def cost_grid(cost: np.ndarray, goal: np.ndarray, j_t: float = 1.0, j_s: float = 1.0, connectivity: int = 4) -> np.ndarray:

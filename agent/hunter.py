@@ -161,7 +161,10 @@ class Forecast:
         if p.connectivity != 8:
             return None
         if self._graph is None:
-            self._graph = costgrid.GridGraph(self.cell_costs()[-1] < costgrid.BLOCKED, p.j_s + p.j_t, costgrid.SQRT2 * p.j_s + p.j_t)
+            last = self.cell_costs()[-1]
+            free = last < costgrid.BLOCKED
+            toll = np.where(free, last, 0.0) if p.margin_wavefront else None
+            self._graph = costgrid.GridGraph(free, p.j_s + p.j_t, costgrid.SQRT2 * p.j_s + p.j_t, toll)
         return self._graph
 
     def goal_cell(self, row: int) -> tuple[int, int]:
@@ -323,7 +326,8 @@ class Hunter:
             if path is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
                 mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
             else:
-                ref, jerk = spline_reference(path, p.dt_plan, 0.0)
+                v0 = state[2:4] if p.spline_start == "velocity" else None
+                ref, jerk = spline_reference(path, p.dt_plan, 0.0, v0)
                 u = limit_one(tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha), state, p.drone)
         table.done(world.tick, self.agent_id, intent.priority)
         if intent.u_beta is not None:
@@ -357,11 +361,13 @@ class Hunter:
                 return None
             claims = derived_claims(world.tick, turn.priorities, fc.agent_cells) + list(turn.claims)
             reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
-            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity, fc.grid_graph())
+            cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity, fc.grid_graph(),
+                                 p.margin_wavefront)
             if cells is None or planner.blocked_steps(cost, cells):
                 # no way but through an obstacle's cells: try the gaps the grid closes that the agent fits
                 rescue = fc.cell_costs(rescue=True)
-                other = planner.plan(rescue, reserved, start, goal, p.j_t, p.j_s, p.connectivity)
+                other = planner.plan(rescue, reserved, start, goal, p.j_t, p.j_s, p.connectivity, None,
+                                     p.margin_wavefront)
                 if other is not None and (cells is None or not planner.blocked_steps(rescue, other)):
                     cells = other
             if cells is None:

@@ -39,11 +39,13 @@ class Params:
     cover_grid: bool = False  # obstacles also grown by half a cell diagonal in the grid (closes narrow gaps: docs/gains.md)
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band
+    margin_wavefront: bool = True  # J(t_f) counts the margin band's cost too (False: steps only, as the paper's)
     footprint: int = 1  # cells: others' claimed cells are grown by this many cells when planning
     connectivity: int = 8  # planner moves: 8 (diagonal steps too) or 4 (the paper's eq. 26)
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
+    spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)
     safety_layer: bool = True  # the safety layer (agent/safety.py, docs/safety.md) has the last word on every input
@@ -52,7 +54,8 @@ class Params:
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 
     def __post_init__(self) -> None:
-        choices = {"connectivity": (4, 8), "plan_goal": ("slot", "target"), "beta_mode": ("add", "replace")}
+        choices = {"connectivity": (4, 8), "plan_goal": ("slot", "target"), "beta_mode": ("add", "replace"),
+                   "spline_start": ("velocity", "not-a-knot")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, got {getattr(self, name)!r}")

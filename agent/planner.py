@@ -84,6 +84,7 @@ def plan(
     j_s: float = 1.0,
     connectivity: int = 4,
     graph: GridGraph | None = None,
+    margin_wavefront: bool = False,
 ) -> np.ndarray | None:
     """Cells (L, 2) from `start` at layer 0 towards `goal`, through per-layer cell costs `cost` (BLOCKED where
     an obstacle is touched, or a boolean array) avoiding cells `reserved` by higher-priority agents; None if
@@ -93,18 +94,21 @@ def plan(
     that sits on the ring rather than told to wait for it beyond the window; where those cells cut the agent
     off from the goal altogether, the wavefront through them, plus DETOUR_PENALTY steps, takes over for the
     cells they cut off. The start cell is never refused (the agent is there). `graph` (8-connectivity only):
-    the grid graph of the cells free at t_f, built once per world state (`Forecast.grid_graph`).
+    the grid graph of the cells free at t_f, built once per world state (`Forecast.grid_graph`), with the same
+    tolls. `margin_wavefront`: J(t_f) counts the cell costs of t_f (the margin band) as well as the steps, so
+    a way along a margin band longer than the window is not dearer than waiting at its mouth for ever.
     """
     if cost.dtype == bool:
         cost = cell_costs(cost)
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
     near = (int(start[0]), int(start[1]), cost.shape[0] - 1)  # the last layer's cells the forward search reads
-    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph, near)
+    toll = np.where(free, cost[-1], 0.0) if margin_wavefront else None
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph, near, toll)
     if not np.isfinite(j_final[tuple(start)]):
         # the agent's own cell is cut off from the goal (by agents sitting at t_f, or by obstacles around it):
         # cells without a way around get a finite, dear cost-to-go through the others' cells
-        through = final_layer(free, goal_mask, j_t, j_s, connectivity, graph)
+        through = final_layer(free, goal_mask, j_t, j_s, connectivity, graph, None, toll)
         if not np.isfinite(through[free]).any():
             through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))

@@ -6,9 +6,14 @@ through the lag, and the LQR corrects the agent towards the path: u = a_ref + j_
 The plan is redone every control tick, so only the start of the spline is ever flown; anchoring it to the
 cell rather than to the agent keeps the position feedback alive, so tracking errors do not accumulate.
 
-The spline is scipy's `CubicSpline(times, waypoints, bc_type="not-a-knot")` evaluated by scipy's `PPoly`,
-done in a compiled kernel with scipy's operations in scipy's order (the tridiagonal solve is LAPACK's dgtsv,
-transcribed), so it gives scipy's numbers to the bit for four or more waypoints (tests/test_kernels.py).
+The spline starts at the agent's velocity (`spline_start`, docs/gains.md): through cells whose path steps
+once and then waits, a not-a-knot start overshoots (reference velocity 2 m/s, then a hard stop), and its
+feed-forward pushes an agent at rest away from its path.
+
+The spline is scipy's `CubicSpline(times, waypoints, bc_type=((1, v0), "not-a-knot"))` (or "not-a-knot" at both
+ends) evaluated by scipy's `PPoly`, done in a compiled kernel with scipy's operations in scipy's order (the
+tridiagonal solve is LAPACK's dgtsv, transcribed), so it gives scipy's numbers to the bit, but for exactly three
+waypoints not-a-knot at both ends (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -18,18 +23,22 @@ import numpy as np
 from agent.kernels import jit
 
 
-def spline_reference(waypoints: np.ndarray, dt_layer: float, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Reference [x, y, vx, vy, ax, ay] and jerk (2,) at time t on the (not-a-knot) cubic spline through
-    `waypoints` (L, 2), L >= 2, the planned cell centres at layers 0..L-1 (layer 0: the agent's own cell)."""
+def spline_reference(waypoints: np.ndarray, dt_layer: float, t: float,
+                     start_velocity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Reference [x, y, vx, vy, ax, ay] and jerk (2,) at time t on the cubic spline through `waypoints` (L, 2),
+    L >= 2, the planned cell centres at layers 0..L-1 (layer 0: the agent's own cell). Not-a-knot at both ends,
+    or, given `start_velocity` (2,), clamped to it at the start (scipy's bc_type ((1, v0), "not-a-knot"))."""
     pts = np.ascontiguousarray(waypoints, dtype=np.float64)
     if pts.ndim != 2 or len(pts) < 2:
         raise ValueError(f"a spline needs at least two waypoints (L, 2), got shape {pts.shape}")
-    d = _spline_derivatives(pts, float(dt_layer), float(t))
+    clamped = start_velocity is not None
+    v0 = np.ascontiguousarray(start_velocity if clamped else np.zeros(pts.shape[1]), dtype=np.float64)
+    d = _spline_derivatives(pts, float(dt_layer), float(t), v0, clamped)
     return np.concatenate([d[0], d[1], d[2]]), d[3]
 
 
 @jit
-def _spline_derivatives(y, dt, t):
+def _spline_derivatives(y, dt, t, v0, clamped):
     """Rows: the spline's value and its first three derivatives at t."""
     n = y.shape[0]
     x = np.empty(n)
@@ -39,7 +48,12 @@ def _spline_derivatives(y, dt, t):
     slope = np.empty((n - 1, y.shape[1]))
     for i in range(n - 1):
         slope[i] = (y[i + 1] - y[i]) / dx[i]
-    s = _not_a_knot_slopes(x, dx, slope) if n > 3 else (_parabola_slopes(dx, slope) if n == 3 else _line_slopes(slope))
+    if n == 2:
+        s = _line_slopes(slope, v0 if clamped else slope[0])
+    elif n == 3 and not clamped:
+        s = _parabola_slopes(dx, slope)
+    else:
+        s = _banded_slopes(x, dx, slope, v0, clamped)
     i = _interval(x, t)
     h = (s[i] + s[i + 1] - 2 * slope[i]) / dx[i]
     c = np.empty((4, y.shape[1]))  # PPoly's coefficients of segment i, highest power first
@@ -55,8 +69,9 @@ def _spline_derivatives(y, dt, t):
 
 
 @jit
-def _not_a_knot_slopes(x, dx, slope):
-    """The slopes at the knots: scipy's banded system for not-a-knot ends, solved as LAPACK's dgtsv does."""
+def _banded_slopes(x, dx, slope, v0, clamped):
+    """The slopes at the knots: scipy's banded system for a not-a-knot end, the start not-a-knot too or clamped
+    to v0, solved as LAPACK's dgtsv does."""
     n = x.shape[0]
     diag, upper, lower = np.empty(n), np.empty(n - 1), np.empty(n - 1)
     b = np.empty((n, slope.shape[1]))
@@ -65,9 +80,13 @@ def _not_a_knot_slopes(x, dx, slope):
         upper[i] = dx[i - 1]
         lower[i - 1] = dx[i]
         b[i] = 3 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
-    diag[0], upper[0] = dx[1], x[2] - x[0]
-    d = x[2] - x[0]
-    b[0] = ((dx[0] + 2 * d) * dx[1] * slope[0] + (dx[0] * dx[0]) * slope[1]) / d
+    if clamped:
+        diag[0], upper[0] = 1.0, 0.0
+        b[0] = v0
+    else:
+        diag[0], upper[0] = dx[1], x[2] - x[0]
+        d = x[2] - x[0]
+        b[0] = ((dx[0] + 2 * d) * dx[1] * slope[0] + (dx[0] * dx[0]) * slope[1]) / d
     diag[n - 1], lower[n - 2] = dx[n - 3], x[n - 1] - x[n - 3]
     d = x[n - 1] - x[n - 3]
     b[n - 1] = ((dx[n - 2] * dx[n - 2]) * slope[n - 3] + (2 * d + dx[n - 2]) * dx[n - 3] * slope[n - 2]) / d
@@ -76,12 +95,13 @@ def _not_a_knot_slopes(x, dx, slope):
 
 
 @jit
-def _line_slopes(slope):
-    """Two waypoints: scipy turns not-a-knot into a first-derivative condition at both ends (a straight line)."""
+def _line_slopes(slope, start):
+    """Two waypoints: scipy turns not-a-knot into a first-derivative condition at both ends (a straight line
+    when the start slope is the chord's too)."""
     n = 2
     diag, upper, lower = np.ones(n), np.zeros(n - 1), np.zeros(n - 1)
     b = np.empty((n, slope.shape[1]))
-    b[0], b[1] = slope[0], slope[0]
+    b[0], b[1] = start, slope[0]
     _tridiagonal_solve(lower, diag, upper, b)
     return b
 

@@ -105,12 +105,16 @@ def _grid_edges(passable, w_axis, w_diag):
     return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny))
 
 
-def weighted_wavefront(free, seeds, w_axis, w_diag):
+def weighted_wavefront(free, seeds, w_axis, w_diag, toll=None):
     passable = free | seeds
     sources = np.flatnonzero(seeds)
     if len(sources) == 0:
         return np.full(passable.shape, INF)
-    dist = dijkstra(_grid_edges(passable, w_axis, w_diag), directed=False, indices=sources, min_only=True)
+    graph = _grid_edges(passable, w_axis, w_diag)
+    if toll is not None:  # searched from the seeds out: the edge from u costs u's toll more (the step into u)
+        graph = graph.tocoo()
+        graph = csr_matrix((graph.data + toll.ravel()[graph.row], (graph.row, graph.col)), shape=graph.shape)
+    dist = dijkstra(graph, directed=toll is not None, indices=sources, min_only=True)
     return dist.reshape(passable.shape)
 
 
@@ -153,10 +157,10 @@ def backward(j_final, cost, j_t, j_s, connectivity=4):
     return j
 
 
-def final_layer(free, goal, j_t, j_s, connectivity=4):
-    if connectivity == 4:
+def final_layer(free, goal, j_t, j_s, connectivity=4, toll=None):
+    if connectivity == 4 and toll is None:
         return wavefront(free, goal) * (j_s + j_t)
-    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t)
+    return weighted_wavefront(free, goal, j_s + j_t, SQRT2 * j_s + j_t if connectivity == 8 else INF, toll)
 
 
 # --- agent/planner.py --------------------------------------------------------------------------------------
@@ -179,7 +183,7 @@ def footprint_mask(shape, claims, exclude, radius):
     return mask
 
 
-def plan(cost, reserved, start, goal, j_t=1.0, j_s=1.0, connectivity=4, graph=None):
+def plan(cost, reserved, start, goal, j_t=1.0, j_s=1.0, connectivity=4, graph=None, margin_wavefront=False):
     # graph: the shared scipy grid graph of the agent's plan, which gave the same distances as a fresh one
     from agent.planner import DETOUR_PENALTY
 
@@ -190,9 +194,10 @@ def plan(cost, reserved, start, goal, j_t=1.0, j_s=1.0, connectivity=4, graph=No
     goal_mask = np.zeros(cost.shape[1:], dtype=bool)
     goal_mask[goal] = True
     free = cost[-1] < BLOCKED
-    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity)
+    toll = np.where(free, cost[-1], 0.0) if margin_wavefront else None
+    j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, toll)
     if not np.isfinite(j_final[tuple(start)]):
-        through = final_layer(free, goal_mask, j_t, j_s, connectivity)
+        through = final_layer(free, goal_mask, j_t, j_s, connectivity, toll)
         if not np.isfinite(through[free]).any():
             through = final_layer(np.ones_like(goal_mask), goal_mask, j_t, j_s, connectivity)
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
@@ -240,10 +245,11 @@ def conflicts(cells, other):
 
 # --- agent/tracking.py -------------------------------------------------------------------------------------
 
-def spline_reference(waypoints, dt_layer, t):
+def spline_reference(waypoints, dt_layer, t, start_velocity=None):
     pts = np.asarray(waypoints, dtype=float)
     times = dt_layer * np.arange(len(pts))
-    spline = CubicSpline(times, pts, axis=0, bc_type="not-a-knot")
+    start = "not-a-knot" if start_velocity is None else (1, np.asarray(start_velocity, dtype=float))
+    spline = CubicSpline(times, pts, axis=0, bc_type=(start, "not-a-knot"))
     ref = np.concatenate([spline(t), spline(t, 1), spline(t, 2)])
     return ref, spline(t, 3)
 

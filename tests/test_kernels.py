@@ -46,6 +46,7 @@ def arena_layers(rng, m, layers=16):
 def test_grid_kernels_equal_the_reference_to_the_bit():
     rng = np.random.default_rng(0)
     grid = cg.Grid(15.0, 15.0, 0.25)
+    dearer = 0  # cells a toll makes dearer to reach
     for trial in range(40):
         centers, radii = arena_layers(rng, int(rng.integers(0, 60)))
         hard, soft = cg.occupancy(grid, centers, radii, 0.25), cg.occupancy(grid, centers, radii, 0.4)
@@ -65,6 +66,15 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
         part = cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, (x, y, r))
         box = (slice(max(x - r, 0), x + r + 1), slice(max(y - r, 0), y + r + 1))
         assert same(part[box], full[box]) and np.all(part >= full)
+        toll = np.where(free, cost[-1], 0.0)  # the margin band's cost, paid on each step into it
+        tolled = ref.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, toll)
+        assert same(cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, None, toll), tolled)
+        assert np.all(tolled >= full)
+        dearer += int(np.sum(tolled[np.isfinite(tolled)] > full[np.isfinite(tolled)]))
+        part = cg.weighted_wavefront(free, seeds, 2.0, 1 + cg.SQRT2, (x, y, r), toll)
+        assert same(part[box], tolled[box])
+        four = ref.weighted_wavefront(free, seeds, 2.0, np.inf, toll)
+        assert same(cg.final_layer(free, seeds, 1.0, 1.0, 4, None, None, toll), four)
         j_s, j_t = (1.0, 1.0) if trial % 2 else (0.7, 1.3)
         for conn in (4, 8):
             j_final = ref.final_layer(free, seeds, j_t, j_s, conn)
@@ -77,6 +87,7 @@ def test_grid_kernels_equal_the_reference_to_the_bit():
             assert same(planner.extract(cone, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, goal, conn), ref.extract(j, start, j_t, j_s, goal, conn))
             assert same(planner.extract(j, start, j_t, j_s, None, conn), ref.extract(j, start, j_t, j_s, None, conn))
+    assert dearer > 10000
 
 
 def test_plans_and_footprints_equal_the_reference_to_the_bit():
@@ -96,8 +107,12 @@ def test_plans_and_footprints_equal_the_reference_to_the_bit():
         reserved = ref.footprint_mask(cost.shape, claims, 0, 1)
         start, goal = rng.integers(0, 60, 2), tuple(int(g) for g in rng.integers(0, 60, 2))
         for conn in (4, 8):
-            graph = cg.GridGraph(cost[-1] < cg.BLOCKED, 2.0, 1 + cg.SQRT2) if conn == 8 else None
+            free = cost[-1] < cg.BLOCKED
+            graph = cg.GridGraph(free, 2.0, 1 + cg.SQRT2) if conn == 8 else None
             assert same(planner.plan(cost, reserved, start, goal, 1.0, 1.0, conn, graph), ref.plan(cost, reserved, start, goal, 1.0, 1.0, conn))
+            graph = cg.GridGraph(free, 2.0, 1 + cg.SQRT2, np.where(free, cost[-1], 0.0)) if conn == 8 else None
+            got = planner.plan(cost, reserved, start, goal, 1.0, 1.0, conn, graph, True)
+            assert same(got, ref.plan(cost, reserved, start, goal, 1.0, 1.0, conn, None, True))
 
 
 def test_encirclement_kernels_equal_the_reference_to_the_bit():
@@ -175,9 +190,10 @@ def test_the_spline_equals_scipys():
         cells = np.cumsum(rng.integers(-1, 2, (n, 2)), axis=0) + 30
         pts = (cells + 0.5) * 0.25 if trial % 2 else rng.normal(size=(n, 2)) * 3
         dt = (0.2, 0.1, 0.25, 0.3)[trial % 4]
+        v0 = None if trial % 3 == 0 else rng.normal(size=2) * (0.0 if trial % 3 == 1 else 1.5)
         for t in (0.0, 0.05, 1.5 * dt, dt * (n - 1), dt * n + 0.1, -0.1):
-            got, want = tracking.spline_reference(pts, dt, t), ref.spline_reference(pts, dt, t)
-            if n == 3:  # scipy's LU against our elimination
+            got, want = tracking.spline_reference(pts, dt, t, v0), ref.spline_reference(pts, dt, t, v0)
+            if n == 3 and v0 is None:  # scipy's LU against our elimination
                 assert all(np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max()) for a, b in zip(got, want))
             else:
                 assert same(got, want), (n, dt, t)

@@ -85,6 +85,25 @@ def test_a_path_whose_cheaper_way_round_the_wavefront_ranks_farther_moves_now():
     assert path[-1].tolist() == [8, 4] and not cost[np.arange(layers), path[:, 0], path[:, 1]].any()
 
 
+def test_an_agent_at_the_mouth_of_a_margin_corridor_longer_than_the_window_goes_in():
+    # the only way to the goal is a corridor of margin cells (2 a layer) 20 cells long, longer than the 16-layer
+    # window. A wavefront of steps alone ranks a cell in the corridor only 2 nearer per step, less than the step
+    # and its margin cost (4): waiting at the mouth is the cheaper plan, every tick (static-50 seed 9083's agent
+    # waited 20 s so). With the margin in the wavefront each step in pays for itself, and the agent goes in.
+    layers = 16
+    cost = np.full((layers, 30, 5), cg.BLOCKED)
+    cost[:, 2:24, 2] = 2.0  # the corridor, x = 2..23
+    cost[:, 0:2, 1:4] = 0.0  # the agent's room at the west end
+    cost[:, 24:29, 0:5] = 0.0  # the goal's room at the east end
+    reserved = np.zeros(cost.shape, dtype=bool)
+    start, goal = np.array([1, 2]), (27, 2)
+    waits = planner.plan(cost, reserved, start, goal, connectivity=8)
+    assert np.all(waits == start), waits.tolist()  # steps alone: it waits out the whole window
+    for conn in (8, 4):
+        goes = planner.plan(cost, reserved, start, goal, connectivity=conn, margin_wavefront=True)
+        assert goes[1].tolist() == [2, 2] and goes[-1, 0] == 2 + layers - 2, goes.tolist()
+
+
 def test_a_path_through_an_obstacle_cell_is_flagged():
     cost = np.zeros((4, 5, 5))
     cost[2, 1, 1] = cg.BLOCKED
