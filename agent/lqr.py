@@ -6,6 +6,7 @@
   symmetry it is fully described by two 2x6 blocks, the agent's own (K_self) and the one applied to each other
   agent's error (K_other): u'_i = K_self e_i + K_other sum_{j != i} e_j.
 - `tracking_gain`: the Cartesian LQR that tracks the planner's spline (Sec. III-D).
+- `horizon_tracking_gain`: the finite-horizon LQR that tracks the planned cells themselves (our default).
 
 Gains (all in docs/gains.md with the reasons):
   k_r = 2, k_phi = 1      the paper's ratio k_r / k_phi in [1, 2] (worst-case arc pi r versus radial r)
@@ -53,6 +54,8 @@ class TrackingWeights:
     track_v: float = 1.0
     track_a: float = 0.01
     track_u: float = 0.5
+    horizon_p: float = 1.0  # the horizon tracker: weight of each step's position error (m^-2)
+    horizon_u: float = 0.05  # and of each step's input ((m/s^2)^-2)
 
 
 def dlqr(fx: np.ndarray, fu: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,3 +126,35 @@ def tracking_gain(weights: TrackingWeights = TrackingWeights(), dt: float = DT, 
     k, _ = dlqr(fx, fu, q, w.track_u * np.eye(2))
     k.setflags(write=False)
     return k
+
+
+@functools.lru_cache(maxsize=16)
+def horizon_tracking_gain(layers: int, per_layer: int, weights: TrackingWeights = TrackingWeights(), dt: float = DT,
+                          alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+    """(h, k) for one axis: the first input of the finite-horizon LQR over the plan's (layers - 1) * per_layer
+    control steps is u_0 = h . w - k . [p, v, a], for w (layers,) the planned cells' coordinates on that axis.
+
+    It minimises sum_k horizon_p (p_k - r_k)^2 + horizon_u u_k^2, k = 1..N (inputs from 0), under the lagged
+    model, r_k the cells joined by straight lines at their layer times: a least-squares problem in the
+    stacked inputs, p = A s_0 + B U, whose solution's first row is taken (the plan is redone every tick)."""
+    fx, fu = discrete_model(dt, alpha)
+    axis = [0, 2, 4]
+    f, g = fx[np.ix_(axis, axis)], fu[axis, 0]
+    n = (layers - 1) * per_layer
+    a, b = np.empty((n, 3)), np.zeros((n, n))
+    power, response = np.eye(3), [g]  # response[m]: the state m steps after a unit input
+    for k in range(n):
+        power = f @ power
+        a[k] = power[0]
+        response.append(f @ response[-1])
+    for k in range(n):
+        for j in range(k + 1):
+            b[k, j] = response[k - j][0]
+    times, knots = np.arange(1, n + 1) / per_layer, np.arange(layers)
+    lines = np.maximum(0.0, 1.0 - np.abs(times[:, None] - knots[None, :]))  # r = lines @ w: the straight joins
+    w = weights
+    first = np.linalg.solve(w.horizon_p * b.T @ b + w.horizon_u * np.eye(n), w.horizon_p * b.T)[0]
+    h, k = first @ lines, first @ a
+    h.setflags(write=False)
+    k.setflags(write=False)
+    return h, k

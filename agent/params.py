@@ -45,6 +45,7 @@ class Params:
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
+    tracker: str = "horizon"  # a plan is tracked by the finite-horizon LQR over its cells; "spline": the paper's
     spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)
@@ -55,7 +56,7 @@ class Params:
 
     def __post_init__(self) -> None:
         choices = {"connectivity": (4, 8), "plan_goal": ("slot", "target"), "beta_mode": ("add", "replace"),
-                   "spline_start": ("velocity", "not-a-knot")}
+                   "spline_start": ("velocity", "not-a-knot"), "tracker": ("horizon", "spline")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, got {getattr(self, name)!r}")

@@ -32,6 +32,7 @@ import zenoh
 from agent.dynamics import MAX_TILT_DEG
 from agent.encircle import EncirclementLaw
 from agent.hunter import Hunter
+from agent.lqr import horizon_tracking_gain
 from agent.messages import ClaimOp, Hello, Roster, Setpoint, Status, flat_fields
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, Turn
@@ -426,6 +427,7 @@ def warm_up(params: Params) -> None:
     for k in range(1, 13):
         for dt in (params.dt, params.dt_plan):
             EncirclementLaw.build(k, params.weights, replace(params.drone, dt=dt))
+    horizon_tracking_gain(params.layers, int(round(params.dt_plan / params.dt)), params.tracking, params.dt, params.alpha)
     # an obstacle rushing at an agent: the safety layer's moving rows, escape maneuvers and evasion plan
     scene = SafetyScene(states[:1], world.agent_radii[:1], np.array([[9.4, 5.1], [6.5, 5.0]]), np.array([[-2.0, 0.0], [0.0, 0.0]]),
                         np.array([0.4, 0.4]), world.arena, params.safety, params.drone)

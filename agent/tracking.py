@@ -1,4 +1,13 @@
-"""Tracking a planned path (Sec. III-D): a cubic spline through the waypoints, tracked by LQR.
+"""Tracking a planned path: by default the finite-horizon LQR over the plan's cells (`horizon_input`), or the
+paper's way (Sec. III-D, `tracker = "spline"`): a cubic spline through the waypoints, tracked by LQR.
+
+The horizon tracker asks, of the lagged drone model, for the inputs that follow the cells (joined by straight
+lines at their layer times) best over the whole window, and flies the first. The cells are 0.25 m a layer
+(1.25 m/s): a drone at rest cannot follow them, and the spline's derivatives at t = 0, infeasible, are what the
+LQR is fed; the horizon tracker's first input is the start of a feasible best fit instead. Held out, it
+captures sooner and more often (docs/results.md, docs/gains.md).
+
+The spline:
 
 The spline passes through the centres of the planned cells at their layer times, starting with the agent's
 own cell; its derivatives give the reference position, velocity and acceleration, the jerk feeds forward
@@ -21,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from agent.kernels import jit
+from agent.lqr import TrackingWeights, horizon_tracking_gain
 
 
 def spline_reference(waypoints: np.ndarray, dt_layer: float, t: float,
@@ -206,3 +216,14 @@ def _poly_derivative(c, s, nu):
 
 def tracking_input(state: np.ndarray, ref: np.ndarray, jerk: np.ndarray, gain: np.ndarray, alpha: float) -> np.ndarray:
     return ref[4:6] + jerk / alpha + gain @ (state - ref)
+
+
+def horizon_input(state: np.ndarray, cells: np.ndarray, dt: float, dt_layer: float, alpha: float,
+                  weights: TrackingWeights = TrackingWeights()) -> np.ndarray:
+    """The horizon tracker's input (2,) for `state` (6,) and the planned cell centres `cells` (L, 2), L >= 2,
+    at layers 0..L-1 (layer 0: the agent's own cell)."""
+    pts = np.asarray(cells, dtype=np.float64)
+    if pts.ndim != 2 or len(pts) < 2:
+        raise ValueError(f"a plan to track needs at least two cells (L, 2), got shape {pts.shape}")
+    h, k = horizon_tracking_gain(len(pts), int(round(dt_layer / dt)), weights, dt, alpha)
+    return np.array([h @ pts[:, 0] - k @ state[0::2], h @ pts[:, 1] - k @ state[1::2]])

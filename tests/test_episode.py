@@ -150,12 +150,12 @@ def test_a_dense_arena_captures_without_collision():
     assert s["captured"] and s["collisions"] == 0, s
 
 
-PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False)
+PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline")
 
 
 @pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
 def test_the_papers_variant_still_hunts(kind, m, seed):
-    # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer
+    # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer, the spline tracker
     s = run(kind, m, seed, **PAPER)
     assert s["captured"], s
     assert s["mode_share"].get("beta", 0) < 0.2

@@ -301,7 +301,8 @@ def test_who_is_bound_and_the_swarms_fingerprint_follow_every_token_once_asked()
     assert r.bound(0) is None and r.reference() is None and r.accepted_names() == set()
 
 
-OTHER_VALUE = {"plan_goal": "target", "beta_mode": "replace", "connectivity": 4, "spline_start": "not-a-knot"}  # where a nudged value is not allowed
+OTHER_VALUE = {"plan_goal": "target", "beta_mode": "replace", "connectivity": 4, "spline_start": "not-a-knot",
+               "tracker": "spline"}  # where a nudged value is not allowed
 
 
 def test_a_fingerprint_covers_the_version_and_every_parameter():

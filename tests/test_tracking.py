@@ -1,11 +1,11 @@
-"""Tracking a planned path: the spline's start and the direction it pushes the agent."""
+"""Tracking a planned path: the horizon tracker, the spline's start, and the direction each pushes the agent."""
 
 import numpy as np
 import pytest
 
-from agent.lqr import tracking_gain
+from agent.lqr import horizon_tracking_gain, tracking_gain
 from agent.params import Params
-from agent.tracking import spline_reference, tracking_input
+from agent.tracking import horizon_input, spline_reference, tracking_input
 
 
 @pytest.mark.parametrize("waits", [2, 3, 15])
@@ -34,3 +34,34 @@ def test_a_clamped_spline_starts_at_the_given_velocity_and_passes_every_waypoint
         ref, _ = spline_reference(pts, 0.2, 0.2 * k, v0)
         assert np.allclose(ref[0:2], point, atol=1e-12)
     assert np.allclose(spline_reference(pts, 0.2, 0.0, v0)[0][2:4], v0)
+
+
+def test_the_horizon_tracker_holds_still_on_a_still_plan_and_adds_nothing_to_a_plan_it_already_flies():
+    p = Params()
+    here = np.array([5.125, 6.375])
+    still = np.repeat(here[None], 16, axis=0)
+    assert np.allclose(horizon_input(np.array([*here, 0, 0, 0, 0]), still, p.dt, p.dt_plan, p.alpha), 0.0, atol=1e-9)
+    velocity = np.array([1.25, -1.25 * 0.5])  # the agent already moves as the cells do, layer by layer
+    line = here + np.arange(16)[:, None] * velocity * p.dt_plan
+    u = horizon_input(np.array([*here, *velocity, 0, 0]), line, p.dt, p.dt_plan, p.alpha)
+    assert np.allclose(u, 0.0, atol=1e-9)
+    off = horizon_input(np.array([here[0] + 0.1, here[1], 0, 0, 0, 0]), still, p.dt, p.dt_plan, p.alpha)
+    assert off[0] < 0 and abs(off[1]) < 1e-9  # 0.1 m east of a still plan: pulled back west
+
+
+@pytest.mark.parametrize("waits", [1, 2, 15])
+def test_the_horizon_tracker_pushes_an_agent_at_rest_along_a_step_then_wait(waits):
+    p = Params()
+    here, step = np.array([14.625, 7.125]), np.array([-0.25, 0.25])
+    path = np.array([here] + [here + step] * waits + [here + step] * (15 - waits))
+    u = horizon_input(np.array([*here, 0, 0, 0, 0]), path, p.dt, p.dt_plan, p.alpha)
+    assert u @ step > 0 and abs(u[0] + u[1]) < 1e-9
+
+
+def test_the_horizon_gain_weighs_the_near_cells_most():
+    # a plan shifted by a constant shifts the input's position term by k[0] times it: sum(h) == k[0]
+    for layers in (2, 5, 16):
+        h, k = horizon_tracking_gain(layers, 2)
+        assert np.isclose(h.sum(), k[0]) and k[0] > 0 and 1 <= np.argmax(h) <= 4
+    with pytest.raises(ValueError):
+        horizon_input(np.zeros(6), np.zeros((1, 2)), 0.1, 0.2, 5.5759)
