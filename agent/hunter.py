@@ -32,7 +32,7 @@ from agent.messages import Setpoint
 from agent.params import Params
 from agent.planner import ENCIRCLE_CLASS, PLAN_CLASS, SlotTable
 from agent.safety import SafetyScene, safe_input
-from agent.tracking import horizon_input, spline_reference, tracking_input
+from agent.tracking import hold_at_first_reversal, horizon_input, spline_reference, tracking_input
 from coordinator.table import derived_claims
 from world.messages import WorldState
 
@@ -326,7 +326,8 @@ class Hunter:
             if path is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
                 mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
             elif p.tracker == "horizon":
-                u = limit_one(horizon_input(state, path, p.dt, p.dt_plan, p.alpha, p.tracking), state, p.drone)
+                flown = hold_at_first_reversal(path) if p.hold_reversal else path
+                u = limit_one(horizon_input(state, flown, p.dt, p.dt_plan, p.alpha, p.tracking), state, p.drone)
             else:
                 v0 = state[2:4] if p.spline_start == "velocity" else None
                 ref, jerk = spline_reference(path, p.dt_plan, 0.0, v0)

@@ -46,6 +46,7 @@ class Params:
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     tracker: str = "horizon"  # a plan is tracked by the finite-horizon LQR over its cells; "spline": the paper's
+    hold_reversal: bool = True  # the horizon tracker flies a plan up to its first step back, that cell held
     spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
     beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)

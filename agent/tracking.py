@@ -227,3 +227,20 @@ def horizon_input(state: np.ndarray, cells: np.ndarray, dt: float, dt_layer: flo
         raise ValueError(f"a plan to track needs at least two cells (L, 2), got shape {pts.shape}")
     h, k = horizon_tracking_gain(len(pts), int(round(dt_layer / dt)), weights, dt, alpha)
     return np.array([h @ pts[:, 0] - k @ state[0::2], h @ pts[:, 1] - k @ state[1::2]])
+
+
+def hold_at_first_reversal(cells: np.ndarray) -> np.ndarray:
+    """The plan up to its first move that turns back on the move before it (waits between them aside: a step
+    aside to give way, then on), the cell there held to the end. That step is what the plan asks for now, and
+    a fit of the whole plan, which soon goes the other way, does not take it."""
+    last = None
+    for k in range(1, len(cells)):
+        step = cells[k] - cells[k - 1]
+        if not step.any():
+            continue
+        if last is not None and step @ last < 0:
+            out = np.array(cells, copy=True)
+            out[k:] = cells[k - 1]
+            return out
+        last = step
+    return cells

@@ -5,7 +5,7 @@ import pytest
 
 from agent.lqr import horizon_tracking_gain, tracking_gain
 from agent.params import Params
-from agent.tracking import horizon_input, spline_reference, tracking_input
+from agent.tracking import hold_at_first_reversal, horizon_input, spline_reference, tracking_input
 
 
 @pytest.mark.parametrize("waits", [2, 3, 15])
@@ -65,3 +65,19 @@ def test_the_horizon_gain_weighs_the_near_cells_most():
         assert np.isclose(h.sum(), k[0]) and k[0] > 0 and 1 <= np.argmax(h) <= 4
     with pytest.raises(ValueError):
         horizon_input(np.zeros(6), np.zeros((1, 2)), 0.1, 0.2, 5.5759)
+
+
+def test_a_plan_that_steps_aside_and_then_goes_on_is_flown_to_the_step_aside_first():
+    # static-40 seed 14035: told to step back (-x, -y) and then follow a neighbour through a gap (+x, +y), an
+    # agent fitted the whole plan, pressed forward into the neighbour, and both sat 20 s
+    p = Params()
+    cells = np.array([[35, 11], [34, 10], [34, 10], [34, 11], [35, 12], [36, 13]] + [[37, 14]] * 10)
+    held = hold_at_first_reversal(cells)
+    assert held[:2].tolist() == cells[:2].tolist() and np.all(held[2:] == [34, 10])
+    centres = (cells + 0.5) * 0.25
+    state = np.array([*centres[0], 0, 0, 0, 0])
+    aside = centres[1] - centres[0]
+    assert horizon_input(state, centres, p.dt, p.dt_plan, p.alpha) @ aside < 0  # the whole plan: on, into the neighbour
+    assert horizon_input(state, (held + 0.5) * 0.25, p.dt, p.dt_plan, p.alpha) @ aside > 0
+    on = np.array([[0, 0], [1, 1], [1, 1], [2, 1], [3, 2]])  # no move turns back: the plan as it is
+    assert hold_at_first_reversal(on) is on
