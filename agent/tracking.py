@@ -7,8 +7,6 @@ lines at their layer times) best over the whole window, and flies the first. The
 LQR is fed; the horizon tracker's first input is the start of a feasible best fit instead. Held out, it
 captures sooner and more often (docs/results.md, docs/gains.md).
 
-The spline:
-
 The spline passes through the centres of the planned cells at their layer times, starting with the agent's
 own cell; its derivatives give the reference position, velocity and acceleration, the jerk feeds forward
 through the lag, and the LQR corrects the agent towards the path: u = a_ref + j_ref / alpha + K (x - x_ref).
