@@ -162,13 +162,29 @@ def weighted_wavefront(free: np.ndarray, seeds: np.ndarray, w_axis: float, w_dia
     step, step weight and toll added first): scipy's on the grid graph too, to the bit. `near` (x, y, r): only
     the cells within r of cell (x, y) along each axis are needed; the search stops once they are all settled
     (their costs are final then), the others left too high."""
-    sx, sy, radius = (-1, -1, -1) if near is None else near
     passable = free | seeds
-    levels = np.zeros(0) if toll is None else np.unique(toll[passable & (toll != 0)])
+    return _wavefront(passable, seeds, w_axis, w_diag, near, *_split_tolls(toll, passable))
+
+
+def margin_tolls(last: np.ndarray) -> np.ndarray:
+    """The toll of a step into each cell at t_f, from that layer's cell costs `last`: the margin band's cost
+    where the cell is free, 0 where it is blocked (no wavefront enters it)."""
+    return np.where(last < BLOCKED, last, 0.0)
+
+
+def _split_tolls(toll: np.ndarray | None, cells: np.ndarray) -> tuple[np.ndarray, float]:
+    """(the tolled cells, their one toll) of `toll` over `cells`; no toll: none tolled."""
+    if toll is None:
+        return np.zeros(cells.shape, dtype=np.bool_), 0.0
+    tolled = toll != 0
+    levels = np.unique(toll[cells & tolled])
     if len(levels) > 1:
         raise ValueError(f"tolls take one value besides 0, got {levels.tolist()}")
-    toll_value = float(levels[0]) if len(levels) else 0.0
-    tolled = np.zeros(passable.shape, dtype=np.bool_) if toll is None else (toll != 0)
+    return tolled, float(levels[0]) if len(levels) else 0.0
+
+
+def _wavefront(passable, seeds, w_axis, w_diag, near, tolled, toll_value):
+    sx, sy, radius = (-1, -1, -1) if near is None else near
     return _dijkstra(passable, seeds, float(w_axis), float(w_diag), tolled, toll_value, int(sx), int(sy), int(radius))
 
 
@@ -256,12 +272,13 @@ class GridGraph:
     with some of them removed."""
 
     def __init__(self, free: np.ndarray, w_axis: float, w_diag: float, toll: np.ndarray | None = None) -> None:
-        self.free, self.w_axis, self.w_diag, self.toll = free, w_axis, w_diag, toll
+        self.free, self.w_axis, self.w_diag = free, w_axis, w_diag
+        self._tolls = _split_tolls(toll, np.ones(free.shape, dtype=np.bool_))  # once, not per query
 
     def distances(self, seeds: np.ndarray, removed: np.ndarray | None = None,
                   near: tuple[int, int, int] | None = None) -> np.ndarray:
         free = self.free if removed is None else self.free & ~removed
-        return weighted_wavefront(free, seeds, self.w_axis, self.w_diag, near, self.toll)
+        return _wavefront(free | seeds, seeds, self.w_axis, self.w_diag, near, *self._tolls)
 
 
 def wavefront(free: np.ndarray, seeds: np.ndarray) -> np.ndarray:

@@ -162,9 +162,8 @@ class Forecast:
             return None
         if self._graph is None:
             last = self.cell_costs()[-1]
-            free = last < costgrid.BLOCKED
-            toll = np.where(free, last, 0.0) if p.margin_wavefront else None
-            self._graph = costgrid.GridGraph(free, p.j_s + p.j_t, costgrid.SQRT2 * p.j_s + p.j_t, toll)
+            toll = costgrid.margin_tolls(last) if p.margin_wavefront else None
+            self._graph = costgrid.GridGraph(last < costgrid.BLOCKED, p.j_s + p.j_t, costgrid.SQRT2 * p.j_s + p.j_t, toll)
         return self._graph
 
     def goal_cell(self, row: int) -> tuple[int, int]:

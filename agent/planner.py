@@ -16,7 +16,8 @@ from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 
-from agent.costgrid import BLOCKED, INF, Grid, GridGraph, action_costs, actions, backward, cell_costs, final_layer
+from agent.costgrid import (BLOCKED, INF, Grid, GridGraph, action_costs, actions, backward, cell_costs, final_layer,
+                            margin_tolls)
 from agent.kernels import jit
 
 
@@ -103,7 +104,7 @@ def plan(
     goal_mask = _mask(cost.shape[1:], goal)
     free = cost[-1] < BLOCKED
     near = (int(start[0]), int(start[1]), cost.shape[0] - 1)  # the last layer's cells the forward search reads
-    toll = np.where(free, cost[-1], 0.0) if margin_wavefront else None
+    toll = margin_tolls(cost[-1]) if margin_wavefront else None
     j_final = final_layer(free & ~reserved[-1], goal_mask, j_t, j_s, connectivity, graph, near, toll)
     if not np.isfinite(j_final[tuple(start)]):
         # the agent's own cell is cut off from the goal (by agents sitting at t_f, or by obstacles around it):
