@@ -91,7 +91,7 @@ class Params:
             for group in groups:
                 sub = getattr(self, group)
                 if name in {f.name for f in dataclasses.fields(sub)}:
-                    groups[group][name] = float(value)
+                    groups[group][name] = _convert(getattr(sub, name), value)
                     break
             else:
                 raise KeyError(name)

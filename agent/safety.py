@@ -52,6 +52,7 @@ EVASION_HOLD = 3
 EVASION_TARGET = 0.1  # m beyond `safety_gap`: the clearance an evasion plan asks of every sample
 EVASION_ROUNDS = 3  # linearisations of one evasion plan (sequential convex programming)
 EVASION_REACH = 1.0  # m: things farther than this beyond their clearance from a plan's trajectory are left out
+EVASION_TILT = 0.9  # share of the attitude limit the full-tilt starting plans of an evasion hold
 EVASION_WEIGHT = 1e-6  # cost of a unit input change (m/s^2)^2 against a metre of clearance short, squared
 
 
@@ -63,6 +64,7 @@ class SafetyParams:
     pair_share: float = 0.5  # of a pair's requirement each agent takes on (the other takes the rest)
     moving_weight: float = 1e4  # cost of a unit violation of a moving-obstacle constraint, against 1 per (m/s^2)^2
     moving_horizon: float = 3.0  # s: how far ahead a moving obstacle's soft rows look (escapes and evasion: safety_horizon)
+    evasion_starts: int = 8  # an evasion plan is also sought from full tilt in this many directions
 
 
 @functools.lru_cache(maxsize=16)
@@ -447,7 +449,7 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
             centers, need = surroundings(scene, row)
             trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (best - ub)
             margin = trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
-        guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))]
+        guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))] + tilt_guesses(scene.params.evasion_starts, d.a_max)
         if plan_held is not None:
             guesses.insert(0, np.asarray(plan_held))
         plan, plan_margin = evasion(scene, row, hard, u_nominal, guesses)
@@ -460,6 +462,15 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
             modes[ESCAPING] = tuple(float(c) for c in answer)
         return answer, status
     return best, ("free" if _close(best, u_nominal) else "filtered")
+
+
+def tilt_guesses(count: int, a_max: float) -> list[np.ndarray]:
+    """Starting plans for `evasion` besides the QP's answer: EVASION_TILT of the attitude limit held in `count`
+    directions evenly spread. The clearance is not convex and one linearisation sees only the way it starts
+    from: backed against a wall with an obstacle coming head-on, the plan from rest pushes into one or the
+    other, the sideways start slips out."""
+    angles = 2 * math.pi * np.arange(count) / max(count, 1)
+    return [np.tile(EVASION_TILT * a_max * np.array([math.cos(a), math.sin(a)]), (EVASION_SEGMENTS, 1)) for a in angles]
 
 
 def _close(u: np.ndarray, v: np.ndarray) -> bool:
