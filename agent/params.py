@@ -66,6 +66,8 @@ class Params:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if self.dt_plan < self.dt:
             raise ValueError("dt_plan must be at least dt")
+        if self.safety.evasion_starts < 0:
+            raise ValueError(f"evasion_starts must be at least 0, got {self.safety.evasion_starts!r}")
 
     @functools.cached_property  # computed once, kept in the instance's __dict__ (fields, equality, hash untouched)
     def a_max(self) -> float:

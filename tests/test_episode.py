@@ -161,7 +161,8 @@ def test_the_papers_variant_still_hunts(kind, m, seed):
     assert s["mode_share"].get("beta", 0) < 0.2
 
 
-@pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "safety_layer=maybe", "plan_goal=center"])
+@pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "safety_layer=maybe", "plan_goal=center",
+                                 "evasion_starts=2.5", "evasion_starts=-1"])
 def test_bad_param_values_are_one_clear_error(bad, capsys):
     assert main(["sim", "--inprocess", "--param", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -177,6 +177,21 @@ def test_an_evasion_plan_flown_on_the_drone_model_keeps_the_margin_it_claims():
     assert safety.trajectory_margin(np.array(points), centers, need, ARENA, R + PARAMS.safety_gap) == pytest.approx(margin, abs=1e-9)
 
 
+def test_an_evasion_plan_is_sought_from_more_starts_than_the_one_it_linearises_from():
+    # backed against the west wall, an obstacle coming head-on: linearised at rest, the wall and the obstacle
+    # push only along x and the plan finds no way; from a full-tilt start it slips out sideways
+    x = state((R + 0.1, 7.5))[None]
+    obstacle, velocity, radius = np.array([[R + 0.1 + R + 1.0 + 0.5, 7.5]]), np.array([[-0.5, 0.0]]), np.array([0.5])
+    scene = SafetyScene(x, np.array([R]), obstacle, velocity, radius, ARENA, PARAMS, DRONE)
+    hard = safety.hard_constraints(scene, 0)
+    still = [np.zeros((safety.EVASION_SEGMENTS, 2))]
+    _, alone = safety.evasion(scene, 0, hard, np.zeros(2), still)
+    plan, margin = safety.evasion(scene, 0, hard, np.zeros(2), still + safety.tilt_guesses(PARAMS.evasion_starts, A_MAX))
+    assert alone < 0 <= margin
+    assert np.all(hard.a @ plan[0] >= hard.b - 1e-6) and np.all(np.hypot(*plan.T) <= A_MAX + 1e-9)
+    assert len(safety.tilt_guesses(0, A_MAX)) == 0  # evasion_starts=0: the plan from the QP's answer alone
+
+
 def test_moving_horizon_bounds_how_far_ahead_a_moving_obstacle_counts():
     # an obstacle 1.25 m of surface gap away coming at 0.5 m/s reaches a resting agent in 2.5 s
     x = state((7.5, 7.5))[None]
