@@ -13,6 +13,10 @@ agent's body would touch the obstacle (plus a hair); the safety margin beyond th
 instead, so an agent that has strayed into it can always plan its way out, and a gap narrower than two
 margins is dear but not closed.
 
+Cell centres alone can get a narrow gap between obstacles that stay put wrong both ways: a diagonal step
+between two free cells crosses a gap the agent does not fit through, and a gap it does fit through can hold
+no free centre. `shape_necks` closes the first and, in the rescue grid, opens the second (`neck_masks`).
+
 The loops are compiled kernels (numba, cached on disk: `agent.kernels`); tests/numpy_reference.py keeps the
 whole-array numpy transcription they are pinned to, bit for bit (tests/test_kernels.py).
 """
@@ -33,6 +37,8 @@ BLOCKED = 1e4  # cost per layer in a cell an agent would touch an obstacle in: a
 ACTIONS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.int64)
 DIAGONALS = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.int64)
 SQRT2 = float(np.sqrt(2.0))
+NECK_OPEN = 1.5  # cells: gaps up to this much wider than an agent needs may hold no free cell centre: opened
+NECK_LENGTH = 0.75  # m either side of a gap's middle its way through is opened
 
 
 ACTIONS_8 = np.vstack([ACTIONS, DIAGONALS])
@@ -92,6 +98,101 @@ def obstacle_costs(grid: Grid, centers: np.ndarray, radii: np.ndarray, hard: flo
     levels = _levels(floats(centers), floats(radii), np.array([float(soft), float(hard)]), float(grid.cell),
                      float(grid.width), float(grid.height), *grid.shape)
     return _level_costs(levels, _costs_by_level(j_margin, j_blocked))
+
+
+def narrow_necks(centers: np.ndarray, radii: np.ndarray, width: float, height: float, narrower: float
+                 ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Every gap narrower than `narrower` between two circles (M, 2), or between a circle and a wall, as
+    (p, q, gap): the segment across it, surface to surface (overlapping circles: the point midway), and its width."""
+    out = []
+    d = centers[None, :, :] - centers[:, None, :]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    gap = dist - radii[:, None] - radii[None, :]
+    for a, b in zip(*np.nonzero(np.triu(gap < narrower, 1))):
+        u = d[a, b] / max(dist[a, b], 1e-9)
+        p, q = centers[a] + radii[a] * u, centers[b] - radii[b] * u
+        out.append((p, q, float(gap[a, b])) if gap[a, b] > 0 else ((p + q) / 2, (p + q) / 2, 0.0))
+    for a in range(len(radii)):
+        x, y = centers[a]
+        for near, point in ((x - radii[a], (0.0, y)), (width - x - radii[a], (width, y)),
+                            (y - radii[a], (x, 0.0)), (height - y - radii[a], (x, height))):
+            if near < narrower:
+                u = np.array(point) - centers[a]
+                surface = centers[a] + radii[a] * u / max(np.hypot(*u), 1e-9)
+                out.append((surface, np.array(point), float(max(near, 0.0))))
+    return out
+
+
+def _near_segment(grid: Grid, p: np.ndarray, q: np.ndarray, reach: float):
+    """(ix, iy, px, py, mask): the patch of cells around segment p-q, their centres, and which lie within `reach`."""
+    xs, ys = grid.centers()
+    lo, hi = np.minimum(p, q) - reach, np.maximum(p, q) + reach
+    ix = np.nonzero((xs >= lo[0]) & (xs <= hi[0]))[0]
+    iy = np.nonzero((ys >= lo[1]) & (ys <= hi[1]))[0]
+    px, py = np.meshgrid(xs[ix], ys[iy], indexing="ij")
+    seg = q - p
+    t = np.clip(((px - p[0]) * seg[0] + (py - p[1]) * seg[1]) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
+    return ix, iy, px, py, np.hypot(px - p[0] - t * seg[0], py - p[1] - t * seg[1]) <= reach
+
+
+def neck_masks(grid: Grid, centers: np.ndarray, radii: np.ndarray, narrower: float, wider: float, length: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(closed, opened) cells (nx, ny) for circles (M, 2), from the gaps an agent cannot pass and those it can.
+
+    Cell centres decide the grid, so a step between two free cells can cross a gap narrower than `narrower`
+    (diagonally), and a gap wider than it can hold no free centre. Closed: every cell whose centre is within
+    half a cell diagonal of a gap narrower than `narrower`, so no step between free cells, straight or diagonal,
+    crosses it. Opened: for each gap from `narrower` up to `wider`, the cells within half a cell diagonal of the
+    perpendicular through its middle, `length` either side, that are no nearer to any circle or wall than the
+    gap's middle less half a cell diagonal."""
+    closed, opened = np.zeros(grid.shape, dtype=bool), np.zeros(grid.shape, dtype=bool)
+    reach = grid.cell / SQRT2
+    for p, q, gap in narrow_necks(centers, radii, grid.width, grid.height, wider):
+        if gap < narrower:
+            ix, iy, _, _, near = _near_segment(grid, p, q, reach)
+            if near.any():
+                closed[ix[0]:ix[-1] + 1, iy[0]:iy[-1] + 1] |= near
+            continue
+        mid, seg = (p + q) / 2, q - p
+        normal = np.array([-seg[1], seg[0]]) / max(float(np.hypot(*seg)), 1e-12)
+        ix, iy, px, py, near = _near_segment(grid, mid - length * normal, mid + length * normal, reach)
+        if near.any():
+            clear = np.min(np.hypot(px[..., None] - centers[:, 0], py[..., None] - centers[:, 1]) - radii, axis=-1)
+            clear = np.minimum(clear, np.minimum(np.minimum(px, grid.width - px), np.minimum(py, grid.height - py)))
+            opened[ix[0]:ix[-1] + 1, iy[0]:iy[-1] + 1] |= near & (clear >= gap / 2 - reach)
+    return closed, opened & ~closed
+
+
+@functools.lru_cache(maxsize=8)
+def _still_neck_masks(grid: Grid, centers: bytes, radii: bytes, narrower: float, wider: float, length: float):
+    masks = neck_masks(grid, np.frombuffer(centers).reshape(-1, 2), np.frombuffer(radii), narrower, wider, length)
+    for m in masks:
+        m.setflags(write=False)
+    return masks
+
+
+def shape_necks(cost: np.ndarray, grid: Grid, centers: np.ndarray, radii: np.ndarray, narrower: float,
+                pad: float, j_blocked: float, opened_value: float | None, wider: float | None = None,
+                length: float = NECK_LENGTH) -> None:
+    """`neck_masks` of the circles that stay put (the same centre in every layer of `centers` (L, M, 2)) applied
+    in place to every layer of `cost` (L, nx, ny): closed cells BLOCKED, and with `opened_value` the opened ones
+    at most that, except where a moving circle, grown by `pad`, covers them in that layer. Remembered from one
+    world state to the next. The gaps between moving circles open and close as they move: left to the cells.
+    `wider` defaults to `narrower` + NECK_OPEN cells."""
+    wider = narrower + NECK_OPEN * grid.cell if wider is None else wider
+    still = np.all(centers == centers[:1], axis=(0, 2)) if len(radii) else np.zeros(0, dtype=bool)
+    if not still.any():
+        return
+    key = [np.ascontiguousarray(a, dtype=float).tobytes() for a in (centers[0, still], radii[still])]
+    closed, opened = _still_neck_masks(grid, *key, narrower, wider, length)
+    if opened_value is not None and opened.any():
+        if still.all():
+            cost[:, opened] = np.minimum(cost[:, opened], opened_value)
+        else:
+            free = opened & ~occupancy(grid, centers[:, ~still], radii[~still], pad)
+            cost[free] = np.minimum(cost[free], opened_value)
+    if closed.any():
+        cost[:, closed] = np.maximum(cost[:, closed], j_blocked)
 
 
 @jit

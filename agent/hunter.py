@@ -140,20 +140,27 @@ class Forecast:
         safety layer, not the grid, keeps its clearance)."""
         if rescue:
             if self._rescue is None:
-                self._rescue = self._costs(self.params.rescue_margin)
+                self._rescue = self._costs(self.params.rescue_margin, rescue=True)
             return self._rescue
         if self._cost is None:
             self._cost = self._costs(self.params.hard_margin)
         return self._cost
 
-    def _costs(self, hard_margin: float) -> np.ndarray:
+    def _costs(self, hard_margin: float, rescue: bool = False) -> np.ndarray:
         p, w = self.params, self.world
         radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
         centers = self.obstacle_track(p.layers)
         radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
         pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
-        return costgrid.obstacle_costs(self.grid, centers, radii, pad + hard_margin, pad + p.plan_margin, p.j_margin,
+        cost = costgrid.obstacle_costs(self.grid, centers, radii, pad + hard_margin, pad + p.plan_margin, p.j_margin,
                                        costgrid.BLOCKED)
+        if p.necks:
+            # a gap the safety layer lets no agent through is closed, whatever the cells say; in the rescue grid
+            # a gap it does let one through is opened, where no cell centre hits its clear part
+            fits = 2 * (radius + p.safety.safety_gap)
+            costgrid.shape_necks(cost, self.grid, centers, radii, fits, pad + hard_margin, costgrid.BLOCKED,
+                                 p.j_margin if rescue else None)
+        return cost
 
     def grid_graph(self) -> costgrid.GridGraph | None:
         """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""

@@ -36,6 +36,7 @@ class Params:
     cell: float = 0.25  # m, planner grid resolution
     hard_margin: float = 0.05  # m, beyond the agent radius: cells closer to an obstacle are blocked in the grid
     rescue_margin: float = 0.0  # m: where no path exists with hard_margin, the grid is tried again with this
+    necks: bool = True  # a gap between obstacles is a way in the grid exactly when the agent and its safety gap fit
     cover_grid: bool = False  # obstacles also grown by half a cell diagonal in the grid (closes narrow gaps: docs/gains.md)
     plan_margin: float = 0.2  # m, beyond the agent radius: cells closer cost j_margin per layer
     j_margin: float = 2.0  # cost per layer spent in the margin band

@@ -59,7 +59,7 @@ def test_wavefront_is_breadth_first_search():
 
 
 def test_cost_grid_equals_brute_force_on_a_small_grid():
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(0)
     for j_t, j_s in ((1.0, 1.0), (0.5, 2.0)):
         blocked = rng.random((4, 4, 3)) > 0.75
         goal = np.zeros((4, 3), dtype=bool)
@@ -157,3 +157,65 @@ def test_grid_graph_queries_equal_fresh_wavefronts():
         expect = cg.weighted_wavefront(free & ~removed, seeds, 2.0, 1.0 + 2**0.5)
         got = cg.final_layer(free & ~removed, seeds, 1.0, 1.0, 8, graph)
         assert np.allclose(np.where(np.isinf(expect), -1, expect), np.where(np.isinf(got), -1, got))
+
+
+def _neck_is_a_way(gap, pad, angle, offset, necks):
+    """Two circles that reach past the walls of a 6 m arena leave one neck `gap` wide, turned by `angle` and moved
+    by `offset`: is there a way of free cells (8-connected) from one side of it to the other?"""
+    from scipy import ndimage
+
+    grid, r = cg.Grid(6.0, 6.0, 0.25), 3.0
+    u = np.array([np.cos(angle), np.sin(angle)])
+    mid = np.array([3.0, 3.0]) + offset
+    centers, radii = np.array([[mid - (r + gap / 2) * u, mid + (r + gap / 2) * u]]), np.array([r, r])
+    cost = cg.obstacle_costs(grid, centers, radii, pad, pad + 0.2, 2.0, cg.BLOCKED)
+    if necks:  # as the forecast does it: closed below 0.5 m (the agent and its safety gap), opened above
+        cg.shape_necks(cost, grid, centers, radii, 0.5, 0.2, cg.BLOCKED, 2.0, 0.9, 0.75)
+    labels, _ = ndimage.label(cost[0] < cg.BLOCKED, structure=np.ones((3, 3)))
+    side = np.array([-u[1], u[0]]) * 1.5
+    a, b = grid.cell_of(mid + side), grid.cell_of(mid - side)
+    return bool(labels[tuple(a)] > 0 and labels[tuple(a)] == labels[tuple(b)])
+
+
+def test_a_gap_is_a_way_in_the_grid_exactly_when_an_agent_fits_through_it():
+    # cell centres decide, so a diagonal 0.45 m gap (an agent needs 0.5 m with its safety gap) can be stepped
+    # across, and a 0.55 m one can be closed; the necks close the first and open the second, in every pose
+    rng = np.random.default_rng(0)
+    poses = list(zip(rng.uniform(0, np.pi, 40), rng.uniform(-0.125, 0.125, (40, 2))))
+    narrow = [_neck_is_a_way(0.45, 0.2, a, o, False) for a, o in poses]
+    wide = [_neck_is_a_way(0.55, 0.2, a, o, False) for a, o in poses]
+    assert any(narrow) and not all(wide)  # the cells alone get both wrong somewhere
+    assert not any(_neck_is_a_way(0.45, 0.2, a, o, True) for a, o in poses)
+    assert all(_neck_is_a_way(0.55, 0.2, a, o, True) for a, o in poses)
+
+
+def test_necks_between_circles_and_walls_are_found_with_their_width():
+    centers = np.array([[1.0, 1.0], [2.3, 1.0], [5.0, 5.0]])
+    radii = np.array([0.5, 0.6, 0.5])
+    found = {(round(g, 6), tuple(np.round(p, 6)), tuple(np.round(q, 6)))
+             for p, q, g in cg.narrow_necks(centers, radii, 6.0, 6.0, 0.6)}
+    assert found == {(0.2, (1.5, 1.0), (1.7, 1.0)),  # between the first two
+                     (0.5, (0.5, 1.0), (0.0, 1.0)), (0.5, (1.0, 0.5), (1.0, 0.0)),  # the first and two walls
+                     (0.4, (2.3, 0.4), (2.3, 0.0)), (0.5, (5.5, 5.0), (6.0, 5.0)), (0.5, (5.0, 5.5), (5.0, 6.0))}
+
+
+def test_necks_are_shaped_in_every_layer_between_circles_that_stay_put_and_left_to_the_cells_between_moving_ones():
+    grid = cg.Grid(6.0, 6.0, 0.25)
+    radii = np.array([0.5, 0.5, 0.5, 0.5])
+    closing = np.array([[2.0, 2.0], [3.45, 2.0]])  # a 0.45 m gap
+    opening = np.array([[2.0, 4.5], [3.55, 4.5]])  # 0.55 m
+    for moving in (False, True):
+        centers = np.repeat(np.concatenate([closing, opening])[None], 3, axis=0)
+        if moving:  # the first circle of each pair drifts off by a tenth of a metre a layer
+            centers[:, [0, 2], 0] -= np.array([0.0, 0.1, 0.2])[:, None]
+        cost = cg.obstacle_costs(grid, centers, radii, 0.2, 0.4, 2.0, cg.BLOCKED)
+        before = cost.copy()
+        cg.shape_necks(cost, grid, centers, radii, 0.5, 0.2, cg.BLOCKED, 2.0, 0.9, 0.75)
+        if moving:
+            assert np.array_equal(cost, before)
+            continue
+        closed, opened = cg.neck_masks(grid, centers[0], radii, 0.5, 0.9, 0.75)
+        assert closed.any() and opened.any() and not (closed & opened).any()
+        assert closed[:, :14].any() and not closed[:, 14:].any() and opened[:, 14:].any() and not opened[:, :14].any()
+        assert (cost[:, closed] == cg.BLOCKED).all() and (cost[:, opened] <= 2.0).all()
+        assert np.array_equal(cost[:, ~(closed | opened)], before[:, ~(closed | opened)])
