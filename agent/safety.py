@@ -449,10 +449,11 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
             centers, need = surroundings(scene, row)
             trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (best - ub)
             margin = trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
-        guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))] + tilt_guesses(scene.params.evasion_starts, d.a_max)
+        guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))]
         if plan_held is not None:
             guesses.insert(0, np.asarray(plan_held))
-        plan, plan_margin = evasion(scene, row, hard, u_nominal, guesses)
+        starts = tilt_guesses(scene.params.evasion_starts, d.a_max)
+        plan, plan_margin = evasion(scene, row, hard, u_nominal, guesses, starts)
         gain = -ESCAPE_GAIN if plan_held is not None else ESCAPE_GAIN
         if plan is not None and plan_margin > margin + gain:
             if modes is not None:
@@ -654,12 +655,13 @@ def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray,
 
 
 def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarray,
-            guesses: list[np.ndarray]) -> tuple[np.ndarray | None, float]:
+            guesses: list[np.ndarray], starts: list[np.ndarray] = ()) -> tuple[np.ndarray | None, float]:
     """An evasion plan: EVASION_SEGMENTS inputs held EVASION_HOLD periods each, then braking, that keeps the
     most clearance (up to EVASION_TARGET) from everything `surroundings` names and the walls, its first input
     meeting every hard row (so the guarantee stands: braking after it is safe). The clearance is not convex;
     from each guess (K, 2) it is linearised at the plan's trajectory (tangent half-planes, as in the QP) and the
-    QP solved again, EVASION_ROUNDS times. Returns the best plan found and its margin (`trajectory_margin`)."""
+    QP solved again, EVASION_ROUNDS times. Each of `starts` gets one round, and the best of them the rest of
+    the rounds. Returns the best plan found and its margin (`trajectory_margin`)."""
     p, d = scene.params, scene.drone
     steps = len(scene.m) - 1
     k_seg = EVASION_SEGMENTS
@@ -669,17 +671,29 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     centers, need = surroundings(scene, row)
     own = scene.radii[row] + p.safety_gap
     best, best_margin = None, -np.inf
-    for guess in guesses:
-        plan = np.asarray(guess, dtype=float)
-        for _ in range(EVASION_ROUNDS):
+
+    def refine(plan, rounds):
+        nonlocal best, best_margin
+        last, last_margin = None, -np.inf
+        for _ in range(rounds):
             plan = _evasion_step(plan, free, v_free, m, mv, centers, need, own, scene.arena, hard, u_nominal, d.a_max)
             if plan is None:
                 break
             margin = trajectory_margin(free + m @ plan, centers, need, scene.arena, own)
+            last, last_margin = plan, margin
             if margin > best_margin:
                 best, best_margin = plan, margin
             if margin >= EVASION_TARGET - 1e-6:
                 break
+        return last, last_margin
+
+    for guess in guesses:
+        refine(np.asarray(guess, dtype=float), EVASION_ROUNDS)
+    if best_margin < EVASION_TARGET - 1e-6 and len(starts):
+        screened = [refine(np.asarray(start, dtype=float), 1) for start in starts]
+        plan, margin = max(screened, key=lambda pm: pm[1])
+        if plan is not None and margin < EVASION_TARGET - 1e-6:
+            refine(plan, EVASION_ROUNDS - 1)
     return best, best_margin
 
 

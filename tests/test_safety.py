@@ -186,7 +186,7 @@ def test_an_evasion_plan_is_sought_from_more_starts_than_the_one_it_linearises_f
     hard = safety.hard_constraints(scene, 0)
     still = [np.zeros((safety.EVASION_SEGMENTS, 2))]
     _, alone = safety.evasion(scene, 0, hard, np.zeros(2), still)
-    plan, margin = safety.evasion(scene, 0, hard, np.zeros(2), still + safety.tilt_guesses(PARAMS.evasion_starts, A_MAX))
+    plan, margin = safety.evasion(scene, 0, hard, np.zeros(2), still, safety.tilt_guesses(PARAMS.evasion_starts, A_MAX))
     assert alone < 0 <= margin
     assert np.all(hard.a @ plan[0] >= hard.b - 1e-6) and np.all(np.hypot(*plan.T) <= A_MAX + 1e-9)
     assert len(safety.tilt_guesses(0, A_MAX)) == 0  # evasion_starts=0: the plan from the QP's answer alone
