@@ -660,8 +660,8 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     most clearance (up to EVASION_TARGET) from everything `surroundings` names and the walls, its first input
     meeting every hard row (so the guarantee stands: braking after it is safe). The clearance is not convex;
     from each guess (K, 2) it is linearised at the plan's trajectory (tangent half-planes, as in the QP) and the
-    QP solved again, EVASION_ROUNDS times. Each of `starts` gets one round, and the best of them the rest of
-    the rounds. Returns the best plan found and its margin (`trajectory_margin`)."""
+    QP solved again, EVASION_ROUNDS times. When no guess keeps EVASION_TARGET, each of `starts` gets one round
+    and the best of them the rest. Returns the best plan found and its margin (`trajectory_margin`)."""
     p, d = scene.params, scene.drone
     steps = len(scene.m) - 1
     k_seg = EVASION_SEGMENTS
