@@ -140,14 +140,15 @@ class Forecast:
         safety layer, not the grid, keeps its clearance)."""
         if rescue:
             if self._rescue is None:
-                self._rescue = self._costs(self.params.rescue_margin, rescue=True)
+                self._rescue = self._costs(rescue=True)
             return self._rescue
         if self._cost is None:
-            self._cost = self._costs(self.params.hard_margin)
+            self._cost = self._costs(rescue=False)
         return self._cost
 
-    def _costs(self, hard_margin: float, rescue: bool = False) -> np.ndarray:
+    def _costs(self, rescue: bool) -> np.ndarray:
         p, w = self.params, self.world
+        hard_margin = p.rescue_margin if rescue else p.hard_margin
         radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
         centers = self.obstacle_track(p.layers)
         radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2

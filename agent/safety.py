@@ -671,6 +671,7 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     centers, need = surroundings(scene, row)
     own = scene.radii[row] + p.safety_gap
     best, best_margin = None, -np.inf
+    kept = EVASION_TARGET - 1e-6  # a margin this large needs no more rounds
 
     def refine(plan, rounds):
         nonlocal best, best_margin
@@ -683,16 +684,16 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
             last, last_margin = plan, margin
             if margin > best_margin:
                 best, best_margin = plan, margin
-            if margin >= EVASION_TARGET - 1e-6:
+            if margin >= kept:
                 break
         return last, last_margin
 
     for guess in guesses:
         refine(np.asarray(guess, dtype=float), EVASION_ROUNDS)
-    if best_margin < EVASION_TARGET - 1e-6 and len(starts):
+    if best_margin < kept and len(starts):
         screened = [refine(np.asarray(start, dtype=float), 1) for start in starts]
         plan, margin = max(screened, key=lambda pm: pm[1])
-        if plan is not None and margin < EVASION_TARGET - 1e-6:
+        if plan is not None and margin < kept:
             refine(plan, EVASION_ROUNDS - 1)
     return best, best_margin
 
