@@ -701,59 +701,88 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
 def _evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):
     """One linearisation of `evasion`: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2)
     and a shortfall s >= 0, every sample of the trajectory within EVASION_REACH of something kept behind the
-    tangent half-plane at it, EVASION_TARGET - s beyond its clearance. None if the solver refuses."""
+    tangent half-plane at it, EVASION_TARGET - s beyond its clearance; every input within the attitude limit,
+    every segment's end within SPEED_CAP; the first input meeting every hard row. None if the solver refuses.
+    The rows are built by a kernel (`_evasion_rows`), the products numpy would give to BLAS taken here."""
     k_seg = len(plan)
-    nv = 2 * k_seg + 1
-    traj = free + m @ plan
-    rows, rhs = [], []
-    d = traj[:, None, :] - centers
-    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
-    s_idx, t_idx = np.nonzero(dist - need < EVASION_REACH)
-    if len(s_idx):
-        n = d[s_idx, t_idx] / dist[s_idx, t_idx, None]
-        a = np.zeros((len(s_idx), nv))
-        a[:, : 2 * k_seg] = (m[s_idx][:, :, None] * n[:, None, :]).reshape(len(s_idx), -1)
-        a[:, -1] = 1.0
-        rows.append(a)
-        rhs.append(need[t_idx] + EVASION_TARGET - np.einsum("ij,ij->i", n, free[s_idx] - centers[s_idx, t_idx]))
-    w, h = arena
-    for axis, size in ((0, w), (1, h)):
-        for sign, bound in ((1.0, own), (-1.0, own - size)):  # sign * x >= bound
-            near = np.flatnonzero(sign * traj[:, axis] - bound < EVASION_REACH)
-            if len(near):
-                a = np.zeros((len(near), nv))
-                a[:, axis : 2 * k_seg : 2] = sign * m[near]
-                a[:, -1] = 1.0
-                rows.append(a)
-                rhs.append(bound + EVASION_TARGET - sign * free[near, axis])
     normals, inner = input_polygon()
-    for k in range(k_seg):  # every input within the attitude limit, every segment's end within SPEED_CAP
-        a = np.zeros((len(normals), nv))
-        a[:, 2 * k : 2 * k + 2] = -normals
-        rows.append(a)
-        rhs.append(np.full(len(normals), -a_max * inner))
-        end = min((k + 1) * EVASION_HOLD, len(m)) - 1
-        a = np.zeros((len(normals), nv))
-        a[:, : 2 * k_seg] = -(mv[end][None, :, None] * normals[:, None, :]).reshape(len(normals), -1)
-        rows.append(a)
-        rhs.append(-SPEED_CAP * inner + normals @ v_free[end])
-    if len(hard.b):  # the first input meets every hard row
-        a = np.zeros((len(hard.b), nv))
-        a[:, :2] = hard.a
-        rows.append(a)
-        rhs.append(hard.b - TOLERANCE)
-    slack = np.zeros((1, nv))
-    slack[0, -1] = 1.0
-    rows.append(slack)
-    rhs.append(np.zeros(1))
-    g = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0])
-    a0 = np.zeros(nv)
+    ends = [min((k + 1) * EVASION_HOLD, len(m)) - 1 for k in range(k_seg)]
+    speed_dots = np.stack([normals @ v_free[end] for end in ends])  # as numpy's @ sums them (gemv)
+    a, b = _evasion_rows(floats(free + m @ plan), floats(free), floats(m), floats(mv[ends]), speed_dots,
+                         floats(centers), floats(need), float(own), float(arena[0]), float(arena[1]),
+                         floats(hard.a).reshape(-1, 2), floats(hard.b), normals, inner, float(a_max))
+    g, a0 = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0]), np.zeros(2 * k_seg + 1)  # quadprog writes in g
     a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
     try:
-        x = quadprog.solve_qp(g, a0, np.vstack(rows).T, np.concatenate(rhs), 0)[0]
+        x = quadprog.solve_qp(g, a0, a.T, b, 0)[0]
     except ValueError:
         return None
     return x[: 2 * k_seg].reshape(k_seg, 2)
+
+
+@jit
+def _evasion_rows(traj, free, m, mv_ends, speed_dots, centers, need, own, width, height, hard_a, hard_b, normals,
+                  inner, a_max):
+    """The rows (R, 2K + 1) and right-hand sides of `_evasion_step`'s constraints a . x >= b, in the order the
+    numpy transcription stacked them (tests/numpy_reference.py): the tangent half-planes of every (sample,
+    thing) pair within reach, the walls, per segment the attitude polygon and the speed polygon at its end, the
+    hard rows, the shortfall's sign."""
+    n_s, n_t, k_seg = centers.shape[0], centers.shape[1], m.shape[1]
+    nv = 2 * k_seg + 1
+    n_p = normals.shape[0]
+    dist = np.empty((n_s, n_t))
+    count = 0
+    for s in range(n_s):
+        for t in range(n_t):
+            dist[s, t] = max(math.hypot(traj[s, 0] - centers[s, t, 0], traj[s, 1] - centers[s, t, 1]), 1e-9)
+            if dist[s, t] - need[t] < EVASION_REACH:
+                count += 1
+    walls = ((0, 1.0, own), (0, -1.0, own - width), (1, 1.0, own), (1, -1.0, own - height))
+    for axis, sign, bound in walls:
+        for s in range(n_s):
+            if sign * traj[s, axis] - bound < EVASION_REACH:
+                count += 1
+    total = count + 2 * k_seg * n_p + hard_b.shape[0] + 1
+    a, b = np.zeros((total, nv)), np.empty(total)
+    r = 0
+    for s in range(n_s):
+        for t in range(n_t):
+            if dist[s, t] - need[t] < EVASION_REACH:
+                n0 = (traj[s, 0] - centers[s, t, 0]) / dist[s, t]
+                n1 = (traj[s, 1] - centers[s, t, 1]) / dist[s, t]
+                for k in range(k_seg):
+                    a[r, 2 * k] = m[s, k] * n0
+                    a[r, 2 * k + 1] = m[s, k] * n1
+                a[r, nv - 1] = 1.0
+                b[r] = need[t] + EVASION_TARGET - (n0 * (free[s, 0] - centers[s, t, 0]) + n1 * (free[s, 1] - centers[s, t, 1]))
+                r += 1
+    for axis, sign, bound in walls:
+        for s in range(n_s):
+            if sign * traj[s, axis] - bound < EVASION_REACH:
+                for k in range(k_seg):
+                    a[r, 2 * k + axis] = sign * m[s, k]
+                a[r, nv - 1] = 1.0
+                b[r] = bound + EVASION_TARGET - sign * free[s, axis]
+                r += 1
+    for k in range(k_seg):
+        for q in range(n_p):
+            a[r, 2 * k] = -normals[q, 0]
+            a[r, 2 * k + 1] = -normals[q, 1]
+            b[r] = -a_max * inner
+            r += 1
+        for q in range(n_p):
+            for j in range(k_seg):
+                a[r, 2 * j] = -(mv_ends[k, j] * normals[q, 0])
+                a[r, 2 * j + 1] = -(mv_ends[k, j] * normals[q, 1])
+            b[r] = -SPEED_CAP * inner + speed_dots[k, q]
+            r += 1
+    for h in range(hard_b.shape[0]):
+        a[r, 0], a[r, 1] = hard_a[h, 0], hard_a[h, 1]
+        b[r] = hard_b[h] - TOLERANCE
+        r += 1
+    a[r, nv - 1] = 1.0
+    b[r] = 0.0
+    return a, b
 
 
 def _alternatives(chosen: dict, scene: SafetyScene, row: int) -> list[dict]:

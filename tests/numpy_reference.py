@@ -20,7 +20,8 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, SOFT_CAP, SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
+from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_HOLD, EVASION_REACH, EVASION_TARGET, EVASION_WEIGHT, SOFT_CAP,
+                          SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
                           braking_rows, classify, input_polygon, maneuver_rows)
 
 
@@ -583,3 +584,61 @@ def comes_within(points, centers, radii, limit, arena=None, which=None):
     which = np.ones(len(radii), dtype=bool) if which is None else which
     d = np.linalg.norm(centers[:, which] - points[:, None], axis=-1) - radii[which]
     return bool(np.any(d < limit))
+
+
+def evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):  # main at e231943: the rows in numpy
+    """One linearisation of `evasion`: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2)
+    and a shortfall s >= 0, every sample of the trajectory within EVASION_REACH of something kept behind the
+    tangent half-plane at it, EVASION_TARGET - s beyond its clearance. None if the solver refuses."""
+    k_seg = len(plan)
+    nv = 2 * k_seg + 1
+    traj = free + m @ plan
+    rows, rhs = [], []
+    d = traj[:, None, :] - centers
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    s_idx, t_idx = np.nonzero(dist - need < EVASION_REACH)
+    if len(s_idx):
+        n = d[s_idx, t_idx] / dist[s_idx, t_idx, None]
+        a = np.zeros((len(s_idx), nv))
+        a[:, : 2 * k_seg] = (m[s_idx][:, :, None] * n[:, None, :]).reshape(len(s_idx), -1)
+        a[:, -1] = 1.0
+        rows.append(a)
+        rhs.append(need[t_idx] + EVASION_TARGET - np.einsum("ij,ij->i", n, free[s_idx] - centers[s_idx, t_idx]))
+    w, h = arena
+    for axis, size in ((0, w), (1, h)):
+        for sign, bound in ((1.0, own), (-1.0, own - size)):  # sign * x >= bound
+            near = np.flatnonzero(sign * traj[:, axis] - bound < EVASION_REACH)
+            if len(near):
+                a = np.zeros((len(near), nv))
+                a[:, axis : 2 * k_seg : 2] = sign * m[near]
+                a[:, -1] = 1.0
+                rows.append(a)
+                rhs.append(bound + EVASION_TARGET - sign * free[near, axis])
+    normals, inner = input_polygon()
+    for k in range(k_seg):  # every input within the attitude limit, every segment's end within SPEED_CAP
+        a = np.zeros((len(normals), nv))
+        a[:, 2 * k : 2 * k + 2] = -normals
+        rows.append(a)
+        rhs.append(np.full(len(normals), -a_max * inner))
+        end = min((k + 1) * EVASION_HOLD, len(m)) - 1
+        a = np.zeros((len(normals), nv))
+        a[:, : 2 * k_seg] = -(mv[end][None, :, None] * normals[:, None, :]).reshape(len(normals), -1)
+        rows.append(a)
+        rhs.append(-SPEED_CAP * inner + normals @ v_free[end])
+    if len(hard.b):  # the first input meets every hard row
+        a = np.zeros((len(hard.b), nv))
+        a[:, :2] = hard.a
+        rows.append(a)
+        rhs.append(hard.b - TOLERANCE)
+    slack = np.zeros((1, nv))
+    slack[0, -1] = 1.0
+    rows.append(slack)
+    rhs.append(np.zeros(1))
+    g = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0])
+    a0 = np.zeros(nv)
+    a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
+    try:
+        x = quadprog.solve_qp(g, a0, np.vstack(rows).T, np.concatenate(rhs), 0)[0]
+    except ValueError:
+        return None
+    return x[: 2 * k_seg].reshape(k_seg, 2)

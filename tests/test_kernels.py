@@ -240,6 +240,34 @@ def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
     assert kept > 5000 and families > 200 and escapes > 5000
 
 
+def test_the_evasion_plans_equal_the_reference_to_the_bit(monkeypatch):
+    """Every linearisation of the evasion plan (its rows built by a kernel, the QP the same): the plan found
+    from the QP's answer and all the full-tilt starts, for every agent of crowded random scenes."""
+    rng = np.random.default_rng(11)
+    p, steps, seen = Params(), [], []
+    kernel = safety._evasion_step
+
+    def counted(*args):
+        out = kernel(*args)
+        steps.append(out is not None)
+        return out
+    for scene in random_scenes(rng, 60):
+        for row in range(len(scene.radii)):
+            hard = safety.hard_constraints(scene, row)
+            u = rng.normal(size=2) * 2
+            starts = safety.tilt_guesses(8, p.a_max)
+            with monkeypatch.context() as patch:
+                patch.setattr(safety, "_evasion_step", counted)
+                fast = safety.evasion(scene, row, hard, u, [np.tile(u, (safety.EVASION_SEGMENTS, 1))], starts)
+                patch.setattr(safety, "_evasion_step", ref.evasion_step)
+                slow = safety.evasion(scene, row, hard, u, [np.tile(u, (safety.EVASION_SEGMENTS, 1))], starts)
+            assert fast[1] == slow[1] or (np.isnan(fast[1]) and np.isnan(slow[1]))
+            assert (fast[0] is None) == (slow[0] is None) and (fast[0] is None or same(fast[0], slow[0]))
+            seen.append(fast[1])
+    assert len(steps) > 1000 and sum(steps) > 900  # the QP solved, from many starts
+    assert sum(np.isfinite(seen)) > 100
+
+
 def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
     """The virtual agents, their ranges and the beta input of eq. 30, with and without the closing speed's
     stopping distance; and Forecast.interacts' test of a predicted path against obstacles, walls and agents."""
