@@ -112,16 +112,21 @@ class Scorer:
 
 def ring_membership(w: WorldState) -> np.ndarray:
     """Per agent: within the ring tolerances of some slot, and that slot not shared with another agent."""
-    n = len(w.agent_ids)
+    return members(w.agent_states[:, 0:2], w.target_position, w.ring)
+
+
+def members(positions: np.ndarray, target: np.ndarray, ring) -> np.ndarray:
+    """`ring_membership` for agent positions (N, 2) about a target (2,) and a Ring."""
+    n = len(positions)
     if n == 0:
         return np.zeros(0, dtype=bool)
-    d = w.agent_states[:, 0:2] - w.target_position
+    d = positions - target
     r = np.hypot(d[:, 0], d[:, 1])
     phi = np.arctan2(d[:, 1], d[:, 0])
     spacing = 2 * math.pi / n
     slot = np.round(phi / spacing).astype(np.int64)
     off = np.abs(phi - slot * spacing)
-    ok = (np.abs(r - w.ring.radius) <= w.ring.eps_r) & (off <= w.ring.eps_phi)
+    ok = (np.abs(r - ring.radius) <= ring.eps_r) & (off <= ring.eps_phi)
     slot %= n
     counts = np.bincount(slot[ok], minlength=n)
     return ok & (counts[slot] == 1)
