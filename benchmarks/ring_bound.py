@@ -25,6 +25,7 @@ ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial ban
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 from multiprocessing import get_context
@@ -139,7 +140,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gap", type=float, default=0.0, help="m an agent keeps from obstacles and walls (0: contact-free)")
     ap.add_argument("--mpc", action="store_true", help="also fly MPC and say where its agents were when capture was possible")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="processes (1: in this one)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     rows = []
@@ -148,10 +149,10 @@ def main() -> None:
           f"share of ticks possible, fixed / turning % | episodes possible after {late:.0f} s, fixed / turning % |"
           + (" MPC: agents in the ring on them (mean) | where the others were (share) |" if args.mpc else ""))
     print("|---|---|---|---|---|" + ("---|---|" if args.mpc else ""))
-    with get_context("spawn").Pool(max(args.workers, 1)) as pool:
+    with get_context("spawn").Pool(args.workers) if args.workers > 1 else contextlib.nullcontext() as pool:
         for m in (int(x) for x in args.obstacles.split(",")):
             jobs = [(args.scenario, m, seed, args.gap, args.mpc) for seed in range(args.seed, args.seed + args.episodes)]
-            eps = pool.map(_episode, jobs)
+            eps = pool.map(_episode, jobs) if pool is not None else [_episode(job) for job in jobs]
             ok = [e["first"] for e in eps if e["first"] is not None]
             row = {"scenario": args.scenario, "obstacles": m, "episodes": args.episodes, "seed": args.seed, "gap": args.gap,
                    "possible_fixed": len(ok) / args.episodes,

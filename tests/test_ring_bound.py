@@ -57,3 +57,16 @@ def test_a_gap_narrows_what_counts_as_clear():
     _, fixed0, _ = ring_bound.clear_ticks(arena([post]), 1.5, 2.6)  # 0.29 >= 0.05 + 0.2: a contact-free point
     _, fixed1, _ = ring_bound.clear_ticks(arena([post]), 1.5, 2.6, gap=0.1)  # 0.29 < 0.35
     assert fixed0.all() and not fixed1.any()
+
+
+def test_the_command_line_writes_the_table_and_the_json(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "bound.json"
+    monkeypatch.setattr("sys.argv", ["ring_bound.py", "--obstacles", "10", "--episodes", "2", "--seed", "3",
+                                     "--mpc", "--workers", "1", "--json", str(out)])
+    ring_bound.main()
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].startswith("| obstacles |") and "MPC: agents in the ring" in table[0]
+    assert table[2].startswith("| 10 | 100 / 100 |")
+    (row,) = __import__("json").loads(out.read_text())
+    assert row["obstacles"] == 10 and row["episodes"] == 2 and 0 < row["share_fixed"] <= row["share_turning"] <= 1
+    assert 0 <= row["mpc_in_ring_mean"] <= 5 and abs(sum(row["mpc_missing"].values()) - 1) < 1e-9
