@@ -45,7 +45,7 @@ def reach_time(distance: float, v_max: float, a_max: float) -> float:
     """The least time to cover `distance` from rest with |a| <= a_max and |v| <= v_max."""
     if distance <= 0:
         return 0.0
-    if distance <= v_max * v_max / a_max:
+    if distance <= v_max * v_max / (2 * a_max):  # v_max not reached
         return math.sqrt(2 * distance / a_max)
     return v_max / a_max + (distance - v_max * v_max / (2 * a_max)) / v_max
 
