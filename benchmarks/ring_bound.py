@@ -32,7 +32,7 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from agent.dynamics import DT, MAX_TILT_DEG, max_acceleration, obstacle_tracks
+from agent.dynamics import DT, obstacle_tracks
 from agent.params import Params
 from world.generator import generate
 
@@ -124,7 +124,7 @@ def _episode(job: tuple) -> dict:
     kind, m, seed, gap, fly = job
     p = Params()
     scenario = generate(kind, m, 5, seed)
-    times, fixed, turning = clear_ticks(scenario, p.v_max, max_acceleration(MAX_TILT_DEG), gap)
+    times, fixed, turning = clear_ticks(scenario, p.v_max, p.a_max, gap)  # the controller's own limits
     out = {"first": float(times[fixed][0]) if fixed.any() else None, "share": (float(fixed.mean()), float(turning.mean())),
            "after": (bool(fixed[times >= LATE].any()), bool(turning[times >= LATE].any()))}
     if fly:
