@@ -109,8 +109,10 @@ def test_the_world_killed_every_drone_is_still_within_1_5_s_and_landed_within_6_
     assert all_down_unlocked(result) and all(f["collisions"] == 0 for f in fl.values())
     for name, f in fl.items():
         assert max(v for t, v, _ in motion(trace, name) if kill - 1.0 < t < kill) > 0.5  # they were hunting
-        assert still_from(trace, name, kill) - kill < 1.5
-        assert f["time"] - kill < 6.0
+        after = [(round(t - kill, 2), round(v, 2)) for t, v, _ in motion(trace, name) if kill - 0.2 < t < kill + 3.0]
+        why = f"{name}: holds {result['radio']['radio'][name]['holds']}, events {f['events'][-6:]}, speed after the kill {after}"
+        assert still_from(trace, name, kill) - kill < 1.5, why
+        assert f["time"] - kill < 6.0, why
 
 
 @pytest.mark.slow

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, setpoint_to_acceleration
+from agent.dynamics import G, MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, setpoint_to_acceleration
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Stopper, incarnation, live_tokens, open_session
 from world.messages import Poses, WorldState
@@ -67,6 +67,7 @@ CUT_Z = 0.08  # m (mocap): low enough to stop the motors
 MAX_YAW_RATE = 90.0  # deg/s
 OUT_OF_RANGE = 2.0  # beyond this many times a limit a setpoint is refused, not clamped
 MAX_MOTION_AGE_S = 0.5  # s: an older estimate of a drone's velocity is not used to start a hold
+MAX_HOLDS_KEPT = 20  # hold starts a drone's report lists
 MAX_POSITION = 1000.0  # m: a pose farther out is garbage
 STATUS_EVERY = 0.5  # s between status messages (and at every change)
 STOP_TIMEOUT = 15.0  # s the bridge waits for its drones to land before it lets go
@@ -142,6 +143,7 @@ class DroneLink:
     bad_poses: int = 0
     send_errors: int = 0
     events: list = field(default_factory=list)
+    holds: list = field(default_factory=list)  # (time, vx, vy, age of the motion it came from) of each hold's start
 
     def _set(self, state: str, now: float, why: str = "") -> None:
         if state != self.state:
@@ -231,17 +233,22 @@ class DroneLink:
         self._send(self.cf.commander.send_hover_setpoint, c * vx + s * vy, -s * vx + c * vy, 0.0, z)  # body frame
 
     def velocity_now(self, now: float) -> tuple[float, float]:
-        """The drone's velocity now, from the world's latest estimate (moved on by its acceleration); (0, 0),
-        a plain stop, with none from the last MAX_MOTION_AGE_S."""
+        """The drone's velocity now, from the world's latest estimate (moved on by its acceleration, at most
+        the attitude limit's); (0, 0), a plain stop, with none from the last MAX_MOTION_AGE_S."""
         if self.motion is None or now - self.motion[4] > MAX_MOTION_AGE_S:
             return 0.0, 0.0
         vx, vy, ax, ay, at = self.motion
-        return vx + ax * (now - at), vy + ay * (now - at)
+        a_max = G * math.tan(math.radians(self.max_tilt))  # no tilt within the limit accelerates it faster
+        scale = min(1.0, a_max / max(math.hypot(ax, ay), 1e-9))
+        return vx + scale * ax * (now - at), vy + scale * ay * (now - at)
 
     def _hold(self, now: float, z: float) -> None:
         """Brake to a stop (the hover's velocity ramped down from the drone's at the hold's start) and stay."""
         if self.hold_since is None:
             self.hold_since, self.hold_start = now, self.velocity_now(now)
+            if len(self.holds) < MAX_HOLDS_KEPT:
+                age = now - self.motion[4] if self.motion is not None else None
+                self.holds.append((round(now, 3), *(round(v, 3) for v in self.hold_start), age and round(age, 3)))
         vx, vy = hold_velocity(self.hold_start, now - self.hold_since)
         self._hover(z, float(vx), float(vy))
 
@@ -375,7 +382,8 @@ class DroneLink:
 
     def report(self) -> dict:
         return {"state": self.state, "sent": self.sent, "clamped": self.clamped, "refused": self.refused,
-                "bad_poses": self.bad_poses, "send_errors": self.send_errors, "events": self.events}
+                "bad_poses": self.bad_poses, "send_errors": self.send_errors, "events": self.events,
+                "holds": self.holds}
 
 
 @dataclass(frozen=True)
