@@ -311,7 +311,8 @@ def assignment(cost):
 def assign_slots(positions, target):
     n = len(positions)
     d = positions - target
-    return assignment(np.abs(wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)))
+    delta = wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)
+    return assignment(np.abs(delta) + 1e-6 * delta * delta)
 
 
 def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
