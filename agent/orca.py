@@ -83,8 +83,7 @@ class OrcaSwarm:
         self.count = self.n + len(self.moving)
         if sim.get_num_agents() != self.count:
             raise RuntimeError(f"RVO2 holds {sim.get_num_agents()} agents, expected {self.count}")
-        slots = assign_slots(world.agent_states[:, 0:2], world.target_position)
-        self.phi_d = slot_angles(self.n)[slots]
+        self._assign(world)
         self.gain = tracking_gain(params.tracking, params.dt, params.alpha)
 
     @staticmethod
@@ -92,8 +91,15 @@ class OrcaSwarm:
         if index != expected:  # RVO2 answers a bad call with RVO_ERROR, and a bad index later segfaults
             raise RuntimeError(f"RVO2 gave agent index {index}, expected {expected}")
 
+    def _assign(self, world: WorldState) -> None:
+        """The slots from the world's assignment basis, as the MPC agents take them (`Hunter.assignment`)."""
+        self.basis_tick = world.basis_tick
+        self.phi_d = slot_angles(self.n)[assign_slots(*world.assignment_basis())]
+
     def goals(self, world: WorldState) -> np.ndarray:
         """(N, 2) each agent's slot on the ring, now."""
+        if world.basis_tick != self.basis_tick:
+            self._assign(world)
         return world.target_position + world.ring.radius * np.stack([np.cos(self.phi_d), np.sin(self.phi_d)], axis=1)
 
     def preferred_velocities(self, world: WorldState) -> np.ndarray:

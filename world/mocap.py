@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from world.basis import Basis
 from world.messages import WorldState
 from world.robots import RobotConfig
 
@@ -244,7 +245,7 @@ class MocapSource:
         self.tick = 0
         self._posed: dict[str, float] = {}  # body: arrival time of its last pose out
         self._frame = 0
-        self._basis: tuple | None = None
+        self.basis = Basis()
         self._warned: set[str] = set()
 
     @property
@@ -299,8 +300,7 @@ class MocapSource:
             obs_r.append(self.config.agent_radius)
         states = np.array(states).reshape(-1, 6)
         members = tuple(ids)
-        if self._basis is None or self._basis[0] != members:
-            self._basis = (members, self.tick, states[:, 0:2].copy(), np.asarray(tp[0:2], dtype=float).copy())
+        self.basis.update(members, self.tick, self.time, states[:, 0:2], np.asarray(tp[0:2], dtype=float), self.scenario.ring)
         return WorldState(
             tick=self.tick, time=self.time, arena=tuple(self.config.arena), ring=self.scenario.ring,
             target_position=np.asarray(tp[0:2], dtype=float), target_velocity=np.asarray(tv[0:2], dtype=float),
@@ -308,7 +308,8 @@ class MocapSource:
             obstacle_positions=np.array(obs_p).reshape(-1, 2), obstacle_velocities=np.array(obs_v).reshape(-1, 2),
             obstacle_radii=np.array(obs_r, dtype=float), agent_ids=np.array(ids, dtype=np.int64), agent_states=states,
             agent_radii=np.full(len(ids), self.config.agent_radius), stale=stale,
-            basis_tick=self._basis[1], basis_agent_positions=self._basis[2], basis_target_position=self._basis[3],
+            basis_tick=self.basis.tick, basis_agent_positions=self.basis.agent_positions,
+            basis_target_position=self.basis.target_position,
         )
 
     def step(self, setpoints: dict, hover: frozenset = frozenset()) -> WorldState:

@@ -19,6 +19,7 @@ import numpy as np
 from agent.dynamics import (ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, bounce, hold_velocity, hover_input,
                             setpoint_to_acceleration, step)
 from agent.messages import Setpoint
+from world.basis import Basis
 from world.messages import WorldState
 from world.scenario import Scenario, target_state
 
@@ -53,7 +54,7 @@ class Simulator:
         self.target_keep_out = target_keep_out(scenario)
         self.tick = 0
         self.clamped = 0  # setpoints with an attitude or yaw rate the drone cannot fly
-        self._basis: tuple | None = None  # (members, tick, agent positions, target position)
+        self.basis = Basis()
 
     @property
     def time(self) -> float:
@@ -63,8 +64,7 @@ class Simulator:
         tp, tv, ta = target_state(self.scenario.target, self.time, self.scenario.arena, self.target_keep_out)
         h = self.hunting
         members = tuple(int(a) for a in self.agent_ids[h])
-        if self._basis is None or self._basis[0] != members:
-            self._basis = (members, self.tick, self.agents[h, 0:2].copy(), tp.copy())
+        self.basis.update(members, self.tick, self.time, self.agents[h, 0:2], tp, self.scenario.ring)
         idle = ~h
         return WorldState(
             tick=self.tick,
@@ -80,9 +80,9 @@ class Simulator:
             agent_ids=self.agent_ids[h].copy(),
             agent_states=self.agents[h].copy(),
             agent_radii=self.agent_radii[h].copy(),
-            basis_tick=self._basis[1],
-            basis_agent_positions=self._basis[2],
-            basis_target_position=self._basis[3],
+            basis_tick=self.basis.tick,
+            basis_agent_positions=self.basis.agent_positions,
+            basis_target_position=self.basis.target_position,
         )
 
     def apply(self, setpoints: dict[int, Setpoint]) -> np.ndarray:

@@ -1,0 +1,49 @@
+"""The angle assignment's basis: the agent and target positions the world publishes so that every agent runs
+the Hungarian algorithm on the same input and all agree. Taken when the set of hunting agents changes, and taken
+again when the hunt is jammed on the ring: every agent near the ring radius for `JAM_S` without a capture. The
+assignment keeps the agents' order around the target as it was at its basis; on the way in that order can
+change (an agent passing its neighbours inside the ring, or squeezed between two of them by an obstacle), and an
+agent then sits on the wrong side of its neighbours from its slot with no way past them. From the positions
+of then, the assignment follows the order the ring has now.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from world.scoring import members
+
+JAM_BAND = 0.5  # m: an agent this close to the ring radius is at the ring
+JAM_S = 3.0  # s with every agent at the ring, not captured, before the basis is taken again
+
+
+class Basis:
+    def __init__(self) -> None:
+        self.members: tuple | None = None
+        self.tick = 0
+        self.agent_positions = np.zeros((0, 2))
+        self.target_position = np.zeros(2)
+        self.jammed_since: float | None = None
+        self.retaken = 0  # times it was taken again for a jam
+
+    def update(self, members_now: tuple, tick: int, time: float, positions: np.ndarray, target: np.ndarray, ring) -> None:
+        """The basis for this tick's state: agent ids hunting, their positions (N, 2), the target's (2,)."""
+        if members_now != self.members:
+            self._take(members_now, tick, time, positions, target)
+            return
+        d = positions - target
+        at_ring = len(positions) > 0 and bool(np.all(np.abs(np.hypot(d[:, 0], d[:, 1]) - ring.radius) < JAM_BAND))
+        if not at_ring or members(positions, target, ring).all():
+            self.jammed_since = None
+        elif self.jammed_since is None:
+            self.jammed_since = time
+        elif time - self.jammed_since >= JAM_S - 1e-9:
+            self._take(members_now, tick, time, positions, target)
+            self.retaken += 1
+            self.jammed_since = time
+
+    def _take(self, members_now, tick, time, positions, target) -> None:
+        self.members, self.tick = members_now, tick
+        self.agent_positions = np.array(positions, dtype=float).reshape(-1, 2)
+        self.target_position = np.array(target, dtype=float).reshape(2)
+        self.jammed_since = None
