@@ -48,16 +48,8 @@ def slot_angles(n: int) -> np.ndarray:
     return 2 * np.pi * np.arange(n) / n
 
 
-ORDER_TIE_BREAK = 1e-6  # weight of the squared angle difference beside the absolute one (rad^2 -> rad)
-
-
 def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Slot index for each agent minimising the total absolute angle difference (Hungarian algorithm, the
-    paper's objective). Many assignments tie on it: two agents turning the same way around the target may swap
-    slots at no cost, and then one must pass the other on the ring (20 agents: one in four episodes ended with
-    an agent stuck behind its neighbours). Of the tied ones the least squared difference is taken (a weight
-    `ORDER_TIE_BREAK`, far too small to trade away any real total): it keeps the agents' order around the
-    target, so none has to pass another.
+    """Slot index for each agent minimising the total absolute angle difference (Hungarian algorithm).
 
     Deterministic for the same input, so every agent process computes the same assignment from the same state.
     """
@@ -66,8 +58,7 @@ def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     d = positions - target
     phi = np.arctan2(d[:, 1], d[:, 0])
-    delta = wrap(phi[:, None] - slot_angles(n)[None, :])
-    cost = np.abs(delta) + ORDER_TIE_BREAK * delta * delta
+    cost = np.abs(wrap(phi[:, None] - slot_angles(n)[None, :]))
     if not np.isfinite(cost).all():
         raise ValueError("the assignment's cost matrix contains invalid numeric entries")
     return _assignment(cost)

@@ -311,8 +311,7 @@ def assignment(cost):
 def assign_slots(positions, target):
     n = len(positions)
     d = positions - target
-    delta = wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)
-    return assignment(np.abs(delta) + 1e-6 * delta * delta)
+    return assignment(np.abs(wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)))
 
 
 def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):

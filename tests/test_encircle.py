@@ -24,30 +24,6 @@ def test_assignment_is_the_minimal_one():
         assert math.isclose(cost(slots), best, abs_tol=1e-12)
 
 
-def test_of_the_tied_least_total_assignments_the_one_keeping_the_agents_order_around_the_target_is_taken():
-    """20 agents of generated starts: the total absolute angle difference is the least there is (the paper's
-    objective: scipy on it alone), and the slots follow the agents' order around the target (a cyclic shift),
-    so no agent has to pass another on the ring. scipy alone takes a crossing assignment in every one of them."""
-    from scipy.optimize import linear_sum_assignment
-
-    from world.generator import generate
-
-    crossing = 0
-    for seed in range(10):
-        sc = generate("static", 10, 20, seed)
-        pos, target = np.array(sc.agents), np.array(sc.target.position)
-        slots = en.assign_slots(pos, target)
-        phi = np.arctan2(pos[:, 1] - target[1], pos[:, 0] - target[0])
-        cost = np.abs(en.wrap(phi[:, None] - en.slot_angles(20)[None, :]))
-        rows, cols = linear_sum_assignment(cost)
-        assert sorted(slots) == list(range(20))
-        assert math.isclose(cost[np.arange(20), slots].sum(), cost[rows, cols].sum(), abs_tol=1e-9)
-        rank_shift = (slots[np.argsort(phi)] - np.arange(20)) % 20
-        assert len(set(rank_shift.tolist())) == 1, rank_shift
-        crossing += len(set(((cols[np.argsort(phi[rows])] - np.arange(20)) % 20).tolist())) > 1
-    assert crossing == 10  # the tie break is what orders them
-
-
 def test_polar_errors_follow_eq_12():
     # an agent 2 m east of the target, moving north at 1 m/s, desired angle 0 and radius 1
     x = np.array([[2.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
