@@ -1,6 +1,7 @@
 """The angle assignment's basis: the agent and target positions the world publishes so that every agent runs
 the Hungarian algorithm on the same input and all agree. Taken when the set of hunting agents changes, and taken
-again when the hunt is jammed on the ring: every agent near the ring radius for `JAM_S` without a capture. The
+again when the hunt is jammed on the ring: every agent near the ring radius and all but still (relative to the
+target) for `JAM_S`, without a capture. The
 assignment keeps the agents' order around the target as it was at its basis; on the way in that order can
 change (an agent passing its neighbours inside the ring, or squeezed between two of them by an obstacle), and an
 agent then sits on the wrong side of its neighbours from its slot with no way past them. From the positions
@@ -14,7 +15,8 @@ import numpy as np
 from world.scoring import members
 
 JAM_BAND = 0.5  # m: an agent this close to the ring radius is at the ring
-JAM_S = 3.0  # s with every agent at the ring, not captured, before the basis is taken again
+JAM_SPEED = 0.25  # m/s: an agent slower than this relative to the target is stuck
+JAM_S = 3.0  # s with every agent at the ring and stuck, not captured, before the basis is taken again
 
 
 class Basis:
@@ -26,14 +28,18 @@ class Basis:
         self.jammed_since: float | None = None
         self.retaken = 0  # times it was taken again for a jam
 
-    def update(self, members_now: tuple, tick: int, time: float, positions: np.ndarray, target: np.ndarray, ring) -> None:
-        """The basis for this tick's state: agent ids hunting, their positions (N, 2), the target's (2,)."""
+    def update(self, members_now: tuple, tick: int, time: float, states: np.ndarray, target: np.ndarray,
+               target_velocity: np.ndarray, ring) -> None:
+        """The basis for this tick's state: agent ids hunting, their states (N, >= 4: x, y, vx, vy), the target's
+        position and velocity (2,)."""
+        positions = states[:, 0:2]
         if members_now != self.members:
             self._take(members_now, tick, time, positions, target)
             return
-        d = positions - target
-        at_ring = len(positions) > 0 and bool(np.all(np.abs(np.hypot(d[:, 0], d[:, 1]) - ring.radius) < JAM_BAND))
-        if not at_ring or members(positions, target, ring).all():
+        d, dv = positions - target, states[:, 2:4] - target_velocity
+        stuck = len(positions) > 0 and bool(np.all(np.abs(np.hypot(d[:, 0], d[:, 1]) - ring.radius) < JAM_BAND)
+                                            and np.all(np.hypot(dv[:, 0], dv[:, 1]) < JAM_SPEED))
+        if not stuck or members(positions, target, ring).all():
             self.jammed_since = None
         elif self.jammed_since is None:
             self.jammed_since = time

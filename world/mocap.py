@@ -300,7 +300,8 @@ class MocapSource:
             obs_r.append(self.config.agent_radius)
         states = np.array(states).reshape(-1, 6)
         members = tuple(ids)
-        self.basis.update(members, self.tick, self.time, states[:, 0:2], np.asarray(tp[0:2], dtype=float), self.scenario.ring)
+        self.basis.update(members, self.tick, self.time, states, np.asarray(tp[0:2], dtype=float),
+                          np.asarray(tv[0:2], dtype=float), self.scenario.ring)
         return WorldState(
             tick=self.tick, time=self.time, arena=tuple(self.config.arena), ring=self.scenario.ring,
             target_position=np.asarray(tp[0:2], dtype=float), target_velocity=np.asarray(tv[0:2], dtype=float),

@@ -64,7 +64,7 @@ class Simulator:
         tp, tv, ta = target_state(self.scenario.target, self.time, self.scenario.arena, self.target_keep_out)
         h = self.hunting
         members = tuple(int(a) for a in self.agent_ids[h])
-        self.basis.update(members, self.tick, self.time, self.agents[h, 0:2], tp, self.scenario.ring)
+        self.basis.update(members, self.tick, self.time, self.agents[h], tp, tv, self.scenario.ring)
         idle = ~h
         return WorldState(
             tick=self.tick,
