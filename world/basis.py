@@ -1,11 +1,13 @@
 """The angle assignment's basis: the agent and target positions the world publishes so that every agent runs
 the Hungarian algorithm on the same input and all agree. Taken when the set of hunting agents changes, and taken
 again when the hunt is jammed on the ring: every agent near the ring radius and all but still (relative to the
-target) for `JAM_S`, without a capture. The
-assignment keeps the agents' order around the target as it was at its basis; on the way in that order can
-change (an agent passing its neighbours inside the ring, or squeezed between two of them by an obstacle), and an
-agent then sits on the wrong side of its neighbours from its slot with no way past them. From the positions
-of then, the assignment follows the order the ring has now.
+target) for `JAM_S`, without a capture.
+
+An assignment made at the start can leave an agent on the wrong side of its neighbours from its slot: the
+paper's total absolute angle difference ties many assignments and the Hungarian's pick often has two agents
+cross, or an obstacle squeezes an agent between two others on the way in. At 20 agents the ring is then full
+and it has no way past them. From the positions of then, the assignment matches the ring as it stands; where
+every agent is within half a slot spacing of its slot it is the old one.
 """
 
 from __future__ import annotations
