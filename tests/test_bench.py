@@ -53,6 +53,16 @@ def test_small_bench_writes_well_formed_rows(small_bench):
     assert sorted((e["method"], e["seed"]) for e in episodes) == [("mpc", 0), ("mpc", 1), ("orca", 0), ("orca", 1)]
 
 
+def test_agents_sets_how_many_hunt_in_every_generated_episode(tmp_path):
+    out, log = tmp_path / "n.json", tmp_path / "n.jsonl"
+    assert main(["bench", "--scenario", "static", "--obstacles", "0", "--episodes", "2", "--method", "mpc,orca", "--agents", "8",
+                 "--workers", "1", "--json", str(out), "--log", str(log)]) == 0
+    assert [(r["method"], r["agents"]) for r in _rows(out)] == [("mpc", 8), ("orca", 8)]
+    episodes = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(episodes) == 4 and {(e["agents"], len(e["agent_capture_times"])) for e in episodes if e["captured"]} == {(8, 8)}
+    assert any(e["captured"] for e in episodes)
+
+
 def test_same_seed_same_rows_whatever_the_worker_count(small_bench, tmp_path):
     assert main(SMALL + ["--workers", "2", "--json", str(tmp_path / "b.json")]) == 0
     assert _without_wall_time(_rows(tmp_path / "b.json")) == _without_wall_time(_rows(small_bench / "a.json"))
@@ -108,7 +118,7 @@ def test_orca_and_mpc_fly_the_same_world_and_setpoints():
 
 def test_rows_average_over_captured_episodes_only():
     def summ(seed, captured, t, path, collisions=0):
-        return dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", seed=seed,
+        return dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", agents=5, seed=seed,
                     captured=captured, capture_time=t, capture_time_first_entry=None if t is None else t - 1,
                     path_length=path, collisions=collisions,
                     collision_kinds={"agent": collisions, "obstacle": 0, "wall": 0}, min_agent_separation=0.5 + seed,
@@ -167,6 +177,7 @@ def test_interrupt_keeps_what_finished(monkeypatch, tmp_path, capsys):
     (["--method", "mpc,rrt"], "--method"),
     (["--scenario", "windy"], "--scenario"),
     (["--episodes", "0"], "--episodes"),
+    (["--agents", "0"], "--agents"),
     (["--workers", "two"], "--workers"),
     (["--min-gap", "-0.1"], "--min-gap"),
     (["--param", "no_such=1"], "--param"),

@@ -1,7 +1,8 @@
 """`hunt bench`: the paper's Tables I and II, MPC against the ORCA baseline, on generated (or given) scenarios.
 
 A cell is (scenario kind, obstacle count, method). Episode k of every cell of a kind and count uses the scenario
-`generate(kind, count, 5, seed + k, min_gap)`, so both methods fly exactly the same arenas. This module reads
+`generate(kind, count, agents, seed + k, min_gap)` (5 agents unless `--agents`), so both methods fly exactly the
+same arenas. This module reads
 the flags, lists the episodes and runs them in local worker processes, or on a Dask cluster (`--dask`: every
 worker needs this project installed; with --plot, failed episodes are drawn on the worker's disk);
 tools/bench_report.py turns their summaries into rows, tables and plots. An episode is seeded, so the rows do
@@ -30,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--obstacles", default="10,20,30,40,50", metavar="LIST", help="obstacle counts (default 10,20,30,40,50)")
     p.add_argument("--episodes", default="100", metavar="K", help="episodes per cell (default 100)")
     p.add_argument("--method", default="mpc,orca", metavar="LIST", help="mpc, orca or both (default mpc,orca)")
+    p.add_argument("--agents", default="5", metavar="N", help="agents per generated episode (default 5, the paper's)")
     p.add_argument("--seed", default="0", metavar="S", help="episode k uses scenario seed S + k (default 0)")
     p.add_argument("--workers", default=None, metavar="W", help="worker processes (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
@@ -102,6 +104,7 @@ def plan(args) -> tuple[list[dict], dict]:
     methods = _choices(args.method, "--method", METHODS)
     episodes = _int(args.episodes, "--episodes", 1)
     seed = _int(args.seed, "--seed", 0)
+    agents = _int(args.agents, "--agents", 1)
     workers = _int(args.workers, "--workers", 1) if args.workers is not None else (os.cpu_count() or 1)
     overrides = {}
     for text in args.param:
@@ -139,7 +142,7 @@ def plan(args) -> tuple[list[dict], dict]:
             s = scenario_file.load(path)  # ScenarioError: one line naming the file and field
             kind = "moving" if s.moving or s.target.motion != "static" else "static"
             for method in methods:
-                jobs.append(dict(file=path, kind=kind, obstacles=len(s.obstacles), seed=s.seed, method=method))
+                jobs.append(dict(file=path, kind=kind, obstacles=len(s.obstacles), agents=len(s.agents), seed=s.seed, method=method))
     else:
         kinds = _choices(args.scenario, "--scenario", KINDS)
         counts = _int_list(args.obstacles, "--obstacles", 0)
@@ -147,7 +150,7 @@ def plan(args) -> tuple[list[dict], dict]:
             for m in counts:
                 for k in range(episodes):
                     for method in methods:
-                        jobs.append(dict(file=None, kind=kind, obstacles=m, seed=seed + k, method=method))
+                        jobs.append(dict(file=None, kind=kind, obstacles=m, agents=agents, seed=seed + k, method=method))
     for j in jobs:
         j.update(min_gap="n/a" if j["file"] else min_gap, overrides=overrides, plot=args.plot)
     # the slow ones first, so the last minutes are not one long episode on one core
@@ -167,7 +170,7 @@ def scenario_of(job: dict):
 
     if job["file"]:
         return scenario_file.load(job["file"])
-    return generator.generate(job["kind"], job["obstacles"], 5, job["seed"], min_gap=job["min_gap"])
+    return generator.generate(job["kind"], job["obstacles"], job["agents"], job["seed"], min_gap=job["min_gap"])
 
 
 def run_episode(job: dict) -> dict:

@@ -16,7 +16,7 @@ from tools import paper
 METHODS = ("mpc", "orca")
 KINDS = ("static", "moving")
 ROW_FIELDS = (
-    "scenario", "obstacles", "method", "episodes", "success_rate", "clean_success_rate", "capture_time_mean",
+    "scenario", "obstacles", "method", "agents", "episodes", "success_rate", "clean_success_rate", "capture_time_mean",
     "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std", "success_rate_turning",
     "clean_success_rate_turning", "capture_time_turning_mean", "capture_time_turning_std", "path_length_mean",
     "path_length_std", "collisions", "collisions_agent", "collisions_obstacle", "collisions_wall",
@@ -46,11 +46,11 @@ def rows_from(summaries: list[dict]) -> list[dict]:
     """One row per (scenario, obstacles, method); std is the population std over captured episodes."""
     cells: dict[tuple, list[dict]] = {}
     for s in summaries:
-        key = (s["scenario"] if s["file"] else s["kind"], s["obstacles"], s["method"])
+        key = (s["scenario"] if s["file"] else s["kind"], s["obstacles"], s["method"], s.get("agents", 5))
         cells.setdefault(key, []).append(s)
     order = {k: i for i, k in enumerate(KINDS)}
     rows = []
-    for (scenario, m, method), group in sorted(cells.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][0], kv[0][1], METHODS.index(kv[0][2]))):
+    for (scenario, m, method, agents), group in sorted(cells.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][0], kv[0][1], METHODS.index(kv[0][2]), kv[0][3])):
         group.sort(key=lambda s: (s["seed"] is None, s["seed"]))
         captured = [s for s in group if s["captured"]]
         t_mean, t_std = _mean_std([s["capture_time"] for s in captured])
@@ -60,7 +60,7 @@ def rows_from(summaries: list[dict]) -> list[dict]:
         p_mean, p_std = _mean_std([s["path_length"] for s in captured])
         gap = group[0]["min_gap"]
         rows.append(dict(
-            scenario=scenario, obstacles=m, method=method, episodes=len(group),
+            scenario=scenario, obstacles=m, method=method, agents=agents, episodes=len(group),
             success_rate=round(len(captured) / len(group), 4),
             clean_success_rate=round(sum(1 for s in captured if s["collisions"] == 0) / len(group), 4),
             capture_time_mean=t_mean, capture_time_std=t_std,
@@ -112,7 +112,8 @@ def table(rows: list[dict]) -> str:
         methods = [m for m in METHODS if any(r["method"] == m for r in sub)]
         cell = {(r["obstacles"], r["method"]): r for r in sub}
         n_eps = sorted({r["episodes"] for r in sub})
-        head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, min_gap {sub[0]['min_gap']}"
+        n_agents = sorted({r.get("agents", 5) for r in sub})  # rows written before --agents: 5
+        head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, {'/'.join(map(str, n_agents))} agents, min_gap {sub[0]['min_gap']}"
         lines = [head, "| # of obstacles | " + " | ".join(map(str, counts)) + " |", "|---" * (len(counts) + 1) + "|"]
 
         def line(label, fn):
