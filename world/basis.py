@@ -16,7 +16,7 @@ import numpy as np
 
 from world.scoring import members
 
-JAM_BAND = 0.5  # m: an agent this close to the ring radius is at the ring
+JAM_BAND = 0.75  # m: an agent this close to the ring radius is at the ring
 JAM_SPEED = 0.25  # m/s: an agent slower than this relative to the target is stuck
 JAM_S = 3.0  # s with every agent at the ring and stuck, not captured, before the basis is taken again
 
