@@ -320,7 +320,7 @@ def test_a_hold_starts_from_the_worlds_estimate_of_the_drones_velocity_and_only_
     assert link.velocity_now(1.1) == pytest.approx((1.0 + 2.0 * 0.1, 0.5))
     assert link.velocity_now(1.0 + radio.MAX_MOTION_AGE_S + 0.01) == (0.0, 0.0)
     link.take_motion([1.0, 0.5, 0.0, -40.0], 1.0)  # a glitch: no tilt within the limit accelerates it this fast
-    a_max = radio.G * math.tan(math.radians(radio.MAX_TILT_DEG))
+    a_max = radio.max_acceleration(radio.MAX_TILT_DEG)
     assert link.velocity_now(1.2) == pytest.approx((1.0, 0.5 - a_max * 0.2))
     for junk in ([math.nan, 0, 0, 0], [1e9, 0, 0, 0], ["x", 0, 0, 0], None, [1, 2]):
         link.take_motion(junk, 2.0)

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agent.dynamics import G, MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, setpoint_to_acceleration
+from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, max_acceleration, setpoint_to_acceleration
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Stopper, incarnation, live_tokens, open_session
 from world.messages import Poses, WorldState
@@ -238,8 +238,8 @@ class DroneLink:
         if self.motion is None or now - self.motion[4] > MAX_MOTION_AGE_S:
             return 0.0, 0.0
         vx, vy, ax, ay, at = self.motion
-        a_max = G * math.tan(math.radians(self.max_tilt))  # no tilt within the limit accelerates it faster
-        scale = min(1.0, a_max / max(math.hypot(ax, ay), 1e-9))
+        # no tilt within the limit accelerates it faster than the attitude limit's acceleration
+        scale = min(1.0, max_acceleration(self.max_tilt) / max(math.hypot(ax, ay), 1e-9))
         return vx + scale * ax * (now - at), vy + scale * ay * (now - at)
 
     def _hold(self, now: float, z: float) -> None:
@@ -247,8 +247,8 @@ class DroneLink:
         if self.hold_since is None:
             self.hold_since, self.hold_start = now, self.velocity_now(now)
             if len(self.holds) < MAX_HOLDS_KEPT:
-                age = now - self.motion[4] if self.motion is not None else None
-                self.holds.append((round(now, 3), *(round(v, 3) for v in self.hold_start), age and round(age, 3)))
+                age = None if self.motion is None else round(now - self.motion[4], 3)
+                self.holds.append((round(now, 3), *(round(v, 3) for v in self.hold_start), age))
         vx, vy = hold_velocity(self.hold_start, now - self.hold_since)
         self._hover(z, float(vx), float(vy))
 
