@@ -137,7 +137,7 @@ def test_rows_average_over_captured_episodes_only():
 
 
 def test_table_puts_the_papers_numbers_beside_ours():
-    rows = [dict(scenario="static", obstacles=50, method=m, episodes=4, success_rate=0.5, clean_success_rate=0.25,
+    rows = [dict(scenario="static", obstacles=50, method=m, agents=5, episodes=4, success_rate=0.5, clean_success_rate=0.25,
                  capture_time_mean=10.0, capture_time_std=1.0, capture_time_first_entry_mean=8.0,
                  capture_time_first_entry_std=0.5, success_rate_turning=0.75, clean_success_rate_turning=0.5,
                  capture_time_turning_mean=9.0, capture_time_turning_std=1.5, path_length_mean=20.0, path_length_std=2.0, collisions=0,

@@ -2,9 +2,9 @@
 
 A cell is (scenario kind, obstacle count, method). Episode k of every cell of a kind and count uses the scenario
 `generate(kind, count, agents, seed + k, min_gap)` (5 agents unless `--agents`), so both methods fly exactly the
-same arenas. This module reads
-the flags, lists the episodes and runs them in local worker processes, or on a Dask cluster (`--dask`: every
-worker needs this project installed; with --plot, failed episodes are drawn on the worker's disk);
+same arenas. This module reads the flags, lists the episodes and runs them in local worker processes, or on a
+Dask cluster (`--dask`: every worker needs this project installed; with --plot, failed episodes are drawn on the
+worker's disk);
 tools/bench_report.py turns their summaries into rows, tables and plots. An episode is seeded, so the rows do
 not depend on where it ran.
 """

@@ -46,7 +46,7 @@ def rows_from(summaries: list[dict]) -> list[dict]:
     """One row per (scenario, obstacles, method); std is the population std over captured episodes."""
     cells: dict[tuple, list[dict]] = {}
     for s in summaries:
-        key = (s["scenario"] if s["file"] else s["kind"], s["obstacles"], s["method"], s.get("agents", 5))
+        key = (s["scenario"] if s["file"] else s["kind"], s["obstacles"], s["method"], s["agents"])
         cells.setdefault(key, []).append(s)
     order = {k: i for i, k in enumerate(KINDS)}
     rows = []
@@ -112,7 +112,7 @@ def table(rows: list[dict]) -> str:
         methods = [m for m in METHODS if any(r["method"] == m for r in sub)]
         cell = {(r["obstacles"], r["method"]): r for r in sub}
         n_eps = sorted({r["episodes"] for r in sub})
-        n_agents = sorted({r.get("agents", 5) for r in sub})  # rows written before --agents: 5
+        n_agents = sorted({r["agents"] for r in sub})
         head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, {'/'.join(map(str, n_agents))} agents, min_gap {sub[0]['min_gap']}"
         lines = [head, "| # of obstacles | " + " | ".join(map(str, counts)) + " |", "|---" * (len(counts) + 1) + "|"]
 
