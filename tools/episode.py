@@ -44,8 +44,10 @@ class Episode:
     scenario: Scenario
 
 
-def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None) -> Episode:
-    """Run until capture (plus `hold` seconds, to see the ring kept) or the time limit."""
+def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, time_limit: float | None = None,
+            observe=None) -> Episode:
+    """Run until capture (plus `hold` seconds, to see the ring kept) or the time limit. `observe(world, intent,
+    action)`, if given, sees every agent's intent and action each tick (benchmarks/flicker.py)."""
     cache = ForecastCache()
     table = ReservationTable()
     hunters: list[Hunter] = []
@@ -55,7 +57,12 @@ def run_mpc(scenario: Scenario, params: Params = Params(), hold: float = 0.0, ti
             hunters.extend(Hunter(int(a), params, cache) for a in world.agent_ids)
         intents = [(h, h.prepare(world)) for h in hunters]
         intents.sort(key=lambda hi: hi[1].priority)
-        setpoints = {h.agent_id: h.act(world, intent, table).setpoint for h, intent in intents}
+        setpoints = {}
+        for h, intent in intents:
+            action = h.act(world, intent, table)
+            setpoints[h.agent_id] = action.setpoint
+            if observe is not None:
+                observe(world, intent, action)
         return {h.agent_id: setpoints[h.agent_id] for h in hunters}
 
     return _run(scenario, params, decide, "mpc", hold, time_limit)

@@ -1,0 +1,96 @@
+"""How often a planning agent's input flickers: it is told the other way for one tick and back the next.
+
+Per planning agent and tick, the input is the acceleration its setpoint asks for (after the safety layer, what
+the drone is told). A tick is a flicker when that input is opposite (cosine below -0.5) to the inputs of the
+tick before and the tick after, and those two agree (cosine above 0.5), all three at least LEAST m/s^2: a
+route that turns round for one tick, or a plan that goes, waits, goes again (the tracker accelerates, brakes,
+accelerates). `route` counts the ticks whose planned path's first move (the first waypoint off its start
+within HEAD layers) flickers the same way.
+
+    python benchmarks/flicker.py [--scenario static,moving] [--obstacles 10,30,50] [--episodes 10] [--seed 0]
+        [--param NAME=VALUE ...] [--workers 2]
+
+Prints, per cell, the planning ticks, the flickers among them (count and share) and the episodes' success.
+"""
+
+from __future__ import annotations
+
+import argparse
+from multiprocessing import get_context
+
+import numpy as np
+
+from agent.params import Params
+
+HEAD = 3  # layers of the path searched for its first move
+LEAST = 0.3  # m/s^2: an input smaller than this has no direction to flicker
+
+
+def heading(path: np.ndarray) -> np.ndarray | None:
+    """Unit vector of the path's first move, or None if it stays put for HEAD layers."""
+    for k in range(1, min(HEAD + 1, len(path))):
+        d = path[k] - path[0]
+        n = float(np.hypot(*d))
+        if n > 1e-9:
+            return d / n
+    return None
+
+
+def flickers(headings: list) -> int:
+    """One-tick reversals in a sequence of unit vectors (None: not planning, or no direction)."""
+    count = 0
+    for a, b, c in zip(headings, headings[1:], headings[2:]):
+        if a is not None and b is not None and c is not None and a @ c > 0.5 and a @ b < -0.5 and b @ c < -0.5:
+            count += 1
+    return count
+
+
+def episode(job: tuple) -> dict:
+    kind, obstacles, seed, overrides = job
+    from agent.dynamics import setpoint_to_acceleration
+    from tools.episode import run_mpc
+    from world.generator import generate
+
+    headings: dict[int, list] = {}
+    inputs: dict[int, list] = {}
+
+    def observe(world, intent, action):
+        sp = action.setpoint
+        planned = sp.mode == "plan" and intent.mode == "plan"
+        headings.setdefault(sp.agent_id, []).append(heading(action.path) if planned else None)
+        u = setpoint_to_acceleration(sp.roll, sp.pitch)
+        n = float(np.hypot(*u))
+        inputs.setdefault(sp.agent_id, []).append(u / n if planned and n >= LEAST else None)
+
+    summary = run_mpc(generate(kind, obstacles, 5, seed), Params().with_overrides(overrides), observe=observe).summary
+    return {"planning": sum(v is not None for us in inputs.values() for v in us),
+            "flickers": sum(flickers(us) for us in inputs.values()),
+            "route": sum(flickers(hs) for hs in headings.values()), "captured": summary["captured"],
+            "collisions": summary["collisions"]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="static,moving")
+    p.add_argument("--obstacles", default="10,30,50")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args()
+    overrides = dict(kv.split("=", 1) for kv in a.param)
+    cells = [(k, int(n)) for k in a.scenario.split(",") for n in a.obstacles.split(",")]
+    jobs = [(k, n, a.seed + e, overrides) for k, n in cells for e in range(a.episodes)]
+    with get_context("spawn").Pool(a.workers) as pool:
+        results = pool.map(episode, jobs)
+    print("| cell | planning ticks | flickers | share % | of them the route | success % | collisions |")
+    print("|---|---|---|---|---|---|---|")
+    for i, (k, n) in enumerate(cells):
+        rows = results[i * a.episodes:(i + 1) * a.episodes]
+        planning, flick = sum(r["planning"] for r in rows), sum(r["flickers"] for r in rows)
+        print(f"| {k}-{n} | {planning} | {flick} | {100 * flick / max(planning, 1):.1f} | {sum(r['route'] for r in rows)} | "
+              f"{100 * sum(r['captured'] for r in rows) / len(rows):.0f} | {sum(r['collisions'] for r in rows)} |")
+
+
+if __name__ == "__main__":
+    main()
