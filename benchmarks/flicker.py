@@ -78,8 +78,17 @@ def main() -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args()
-    overrides = dict(kv.split("=", 1) for kv in a.param)
-    cells = [(k, int(n)) for k in a.scenario.split(",") for n in a.obstacles.split(",")]
+    if any("=" not in kv for kv in a.param):
+        p.error("--param takes NAME=VALUE")
+    try:
+        overrides = dict(kv.split("=", 1) for kv in a.param)
+        Params().with_overrides(overrides)
+        counts = [int(n) for n in a.obstacles.split(",")]
+    except (KeyError, ValueError) as e:
+        p.error(f"bad --param or --obstacles: {e}")
+    if a.episodes < 1 or a.workers < 1 or not set(a.scenario.split(",")) <= {"static", "moving"}:
+        p.error("--episodes and --workers must be at least 1, --scenario static, moving or both")
+    cells = [(k, n) for k in a.scenario.split(",") for n in counts]
     jobs = [(k, n, a.seed + e, overrides) for k, n in cells for e in range(a.episodes)]
     with get_context("spawn").Pool(a.workers) as pool:
         results = pool.map(episode, jobs)
