@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import threading
 import time
@@ -13,6 +14,7 @@ import time
 from world.wire import MessageError
 
 LEASE_MS = 1000  # transport lease: a frozen process is noticed in about 0.8 s (../shared/notes/zenoh.md)
+CONNECT_WAIT_S = 30.0  # a client keeps trying its --connect endpoints this long at start (a router started later)
 log = logging.getLogger("hunt")
 
 
@@ -27,6 +29,9 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on; repeatable")
     g.add_argument("-c", "--config", metavar="FILE", help="zenoh JSON5 configuration file (flags override it)")
     g.add_argument("--no-multicast-scouting", action="store_true", help="do not discover peers by multicast")
+    g.add_argument("--connect-timeout", type=float, default=None, metavar="SECONDS",
+                   help=f"a client keeps trying its --connect endpoints this long at start (default {CONNECT_WAIT_S:g}; "
+                        "with --config: the file's connect/timeout_ms)")
     g.add_argument("--prefix", default="hunt", metavar="KEY", help="key prefix of this swarm (default hunt)")
 
 
@@ -46,6 +51,9 @@ def make_config(args, mode: str | None = None, listen: list[str] | None = None):
             conf.insert_json5("listen/endpoints", json.dumps(lst))
         if args.no_multicast_scouting:
             conf.insert_json5("scouting/multicast/enabled", "false")
+        wait = connect_wait(args)
+        if wait is not None:
+            conf.insert_json5("connect/timeout_ms", json.dumps({"client": int(round(wait * 1000))}))
         conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
         conf.insert_json5("timestamping/enabled", "{router: true, peer: true, client: true}")
     except Exception as exc:  # zenoh raises ZError with a long message
@@ -53,14 +61,29 @@ def make_config(args, mode: str | None = None, listen: list[str] | None = None):
     return conf
 
 
+def connect_wait(args) -> float | None:
+    """Seconds a client keeps trying its endpoints at start: the flag, else CONNECT_WAIT_S unless a --config
+    file is given (then its own connect/timeout_ms, or Zenoh's: fail at once)."""
+    wait = getattr(args, "connect_timeout", None)
+    if wait is None and not getattr(args, "config", None):
+        wait = CONNECT_WAIT_S
+    if wait is not None and not (wait >= 0 and math.isfinite(wait)):
+        raise NetError(f"--connect-timeout must be a number of seconds >= 0, not {wait}")
+    return wait
+
+
 def open_session(args, mode: str | None = None, listen: list[str] | None = None):
     import zenoh
 
     conf = make_config(args, mode, listen)
+    wait = connect_wait(args)
+    if (mode or args.mode) == "client" and args.connect and wait:
+        log.info("connecting to %s (trying for up to %g s)", ", ".join(args.connect), wait)
     try:
         return zenoh.open(conf)
     except Exception as exc:
-        raise NetError(f"cannot open a zenoh session: {_first_line(exc)}") from None
+        tried = f" (tried for {wait:g} s)" if (mode or args.mode) == "client" and args.connect and wait else ""
+        raise NetError(f"cannot open a zenoh session: {_first_line(exc)}{tried}") from None
 
 
 def _first_line(exc: Exception) -> str:

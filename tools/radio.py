@@ -743,6 +743,8 @@ def stop(args) -> int:
 
     who = f"{getpass.getuser()}@{socket.gethostname()}"
     acks = []
+    if args.connect_timeout is None and not args.config:
+        args.connect_timeout = args.timeout  # a stop waits for a router as long as for the bridges, not 30 s
     with open_session(args) as session:
         replies = session.get(Keys(args.prefix).radio_stop, payload=pack({"schema": STOP_SCHEMA, "by": who}),
                               target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE, timeout=args.timeout)
