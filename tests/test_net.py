@@ -1,6 +1,7 @@
 """tools/net.py: a client started before its router waits for it; a bad wait is one clear line."""
 
 import argparse
+import signal
 import subprocess
 import threading
 import time
@@ -49,3 +50,19 @@ def test_a_bad_connect_timeout_is_one_clear_line(tmp_path, value):
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode != 0 and "--connect-timeout must be" in p.stderr and "Traceback" not in p.stderr
     assert p.stderr.strip().count("\n") == 0, p.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_ends_the_wait_for_a_router_at_once(tmp_path, sig):
+    p = subprocess.Popen(HUNT + ["agent", "--id", "0", "--mode", "client", "--connect", f"unixsock-stream/{tmp_path}/x.sock",
+                                 "--no-multicast-scouting", "-v"], stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert "no router at" in p.stderr.readline()  # waiting, for up to 30 s
+        p.send_signal(sig)
+        sent = time.monotonic()
+        rest = p.communicate(timeout=20)[1]
+        assert time.monotonic() - sent < 5 and p.returncode == 130
+        assert "interrupted" in rest and "Traceback" not in rest
+    finally:
+        p.kill()
+        p.wait()

@@ -7,6 +7,7 @@ import argparse
 import json
 import logging
 import math
+import re
 import signal
 import threading
 import time
@@ -15,6 +16,8 @@ from world.wire import MessageError
 
 LEASE_MS = 1000  # transport lease: a frozen process is noticed in about 0.8 s (../shared/notes/zenoh.md)
 CONNECT_WAIT_S = 30.0  # a client keeps trying its --connect endpoints this long at start (a router started later)
+CONNECT_RETRY_S = 0.5
+_STOPPING = threading.Event()  # a Stopper's signal: a client still waiting for its router gives up
 log = logging.getLogger("hunt")
 
 
@@ -51,9 +54,6 @@ def make_config(args, mode: str | None = None, listen: list[str] | None = None):
             conf.insert_json5("listen/endpoints", json.dumps(lst))
         if args.no_multicast_scouting:
             conf.insert_json5("scouting/multicast/enabled", "false")
-        wait = connect_wait(args)
-        if wait is not None:
-            conf.insert_json5("connect/timeout_ms", json.dumps({"client": int(round(wait * 1000))}))
         conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
         conf.insert_json5("timestamping/enabled", "{router: true, peer: true, client: true}")
     except Exception as exc:  # zenoh raises ZError with a long message
@@ -73,22 +73,35 @@ def connect_wait(args) -> float | None:
 
 
 def open_session(args, mode: str | None = None, listen: list[str] | None = None):
+    """A session from the flags. A client whose --connect endpoints do not answer yet tries again every
+    CONNECT_RETRY_S for `connect_wait` seconds (SIGINT or SIGTERM end the wait: KeyboardInterrupt)."""
     import zenoh
 
     conf = make_config(args, mode, listen)
     wait = connect_wait(args)
-    if (mode or args.mode) == "client" and args.connect and wait:
-        log.info("connecting to %s (trying for up to %g s)", ", ".join(args.connect), wait)
-    try:
-        return zenoh.open(conf)
-    except Exception as exc:
-        tried = f" (tried for {wait:g} s)" if (mode or args.mode) == "client" and args.connect and wait else ""
-        raise NetError(f"cannot open a zenoh session: {_first_line(exc)}{tried}") from None
+    if (mode or args.mode) != "client" or not args.connect:
+        wait = None
+    deadline, told = time.monotonic() + (wait or 0.0), False
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as exc:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                tried = f" (tried for {wait:g} s)" if wait else ""
+                raise NetError(f"cannot open a zenoh session: {_first_line(exc)}{tried}") from None
+            if not told:
+                log.info("no router at %s yet: trying for up to %g s", ", ".join(args.connect), wait)
+                told = True
+        if _STOPPING.wait(min(CONNECT_RETRY_S, left)):
+            raise KeyboardInterrupt
 
 
 def _first_line(exc: Exception) -> str:
     text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text[0]) if text else type(exc).__name__
+
+
 
 
 class Keys:
@@ -262,6 +275,7 @@ class Stopper:
 
     def _on_signal(self, signum, frame) -> None:
         self.event.set()
+        _STOPPING.set()
 
     @property
     def stopped(self) -> bool:
