@@ -102,8 +102,6 @@ def _first_line(exc: Exception) -> str:
     return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text[0]) if text else type(exc).__name__
 
 
-
-
 class Keys:
     """Every key of a swarm (docs/protocol.md). Liveliness tokens name their holder's incarnation (the world's is
     its episode), and an agent's its fingerprint too, so two holders of one name are two tokens, not one."""
