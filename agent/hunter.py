@@ -7,6 +7,8 @@ The two calls serve every clock: the in-process loop calls `act` in priority ord
 agent process with the coordinator's. `prepare` reads no table; it keeps one bit of state, whether the agent
 planned last tick (leaving the planner takes a longer clear horizon). In `act` a planner waits for its turn,
 plans around the claims of every better-ranked agent and books its path; every agent then says it is done.
+Planning ticks are every `plan_every` ticks (one layer): between them a planner flies the plan it made and
+takes no turn (an agent that has just started planning plans at once).
 Encircling (and beta) agents rank (0, id) and send no path: the planners derive theirs from the joint
 prediction (`coordinator.table.derived_claims`); planners rank (1, id). So when the turns go in priority order
 every planner plans around every non-planner's path (step 11) and every higher-ranked planner's (Algorithm 2).
@@ -280,6 +282,7 @@ class Hunter:
         self._members: tuple[int, ...] | None = None
         self._phi_d: np.ndarray | None = None
         self._planning = False  # planned last tick: leaving the planner needs a clear exit_window
+        self._held: tuple | None = None  # (tick, cells, velocity) of the plan flown until the next planning tick
         self._avoiding: dict[int, tuple] = {}  # how the safety layer avoids each moving obstacle in its way
 
     def assignment(self, world: WorldState) -> np.ndarray:
@@ -323,21 +326,28 @@ class Hunter:
         return Intent("encircle", (ENCIRCLE_CLASS, self.agent_id), self._encircle(world, fc, row), fc, row, boost)
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
-        """Steps 11-16 for this agent: a planner plans in its turn and tracks its path; then the beta term, the
-        safety layer, the setpoint; the agent's part of the round ends (`table.done`)."""
+        """Steps 11-16 for this agent: a planner plans in its turn on a planning tick (`plan_every`), flies that
+        plan on the ticks in between, and tracks it; then the beta term, the safety layer, the setpoint; the
+        agent's part of the round ends (`table.done`)."""
         mode, u, p = intent.mode, intent.u, self.params
         state = world.agent_states[intent.row]
-        path = None
+        path, held, self._held = None, self._held, None
         if mode == "plan":
-            path = self._plan(world, intent, table)
+            if held is not None and world.tick % p.plan_every and 0 < world.tick - held[0] < p.plan_every:
+                path = held[1]  # between planning ticks: the plan made on the last one, flown on
+                self._held = held
+            else:
+                path = self._plan(world, intent, table)
+                self._held = None if path is None else (int(world.tick), path, state[2:4].copy())
+            steps = world.tick - self._held[0] if self._held is not None else 0
             if path is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
                 mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
             elif p.tracker == "horizon":
-                flown = hold_at_first_reversal(path) if p.hold_reversal else path
-                u = limit_one(horizon_input(state, flown, p.dt, p.dt_plan, p.alpha, p.tracking), state, p.drone)
+                cells = hold_at_first_reversal(path) if p.hold_reversal else path
+                u = limit_one(horizon_input(state, cells, p.dt, p.dt_plan, p.alpha, p.tracking, steps), state, p.drone)
             else:
-                v0 = state[2:4] if p.spline_start == "velocity" else None
-                ref, jerk = spline_reference(path, p.dt_plan, 0.0, v0)
+                v0 = self._held[2] if p.spline_start == "velocity" else None
+                ref, jerk = spline_reference(path, p.dt_plan, steps * p.dt, v0)
                 u = limit_one(tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha), state, p.drone)
         table.done(world.tick, self.agent_id, intent.priority)
         if intent.u_beta is not None:

@@ -130,17 +130,20 @@ def tracking_gain(weights: TrackingWeights = TrackingWeights(), dt: float = DT, 
 
 @functools.lru_cache(maxsize=16)
 def horizon_tracking_gain(layers: int, per_layer: int, weights: TrackingWeights = TrackingWeights(), dt: float = DT,
-                          alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray]:
+                          alpha: float = ALPHA, flown: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(h, k) for one axis: the first input of the finite-horizon LQR over the plan's (layers - 1) * per_layer
     control steps is u_0 = h . w - k . [p, v, a], for w (layers,) the planned cells' coordinates on that axis.
+    `flown`: control steps of the plan already flown (a plan made that many ticks ago); the horizon is the rest.
 
     It minimises sum_k horizon_p (p_k - r_k)^2 + horizon_u u_k^2, k = 1..N (inputs from 0), under the lagged
     model, r_k the cells joined by straight lines at their layer times: a least-squares problem in the
-    stacked inputs, p = A s_0 + B U, whose solution's first row is taken (the plan is redone every tick)."""
+    stacked inputs, p = A s_0 + B U, whose solution's first row is taken (the plan is redone every layer)."""
     fx, fu = discrete_model(dt, alpha)
     axis = [0, 2, 4]
     f, g = fx[np.ix_(axis, axis)], fu[axis, 0]
-    n = (layers - 1) * per_layer
+    n = (layers - 1) * per_layer - flown
+    if not 0 <= flown < (layers - 1) * per_layer:
+        raise ValueError(f"a plan of {layers} layers has {(layers - 1) * per_layer} steps, {flown} flown")
     a, b = np.empty((n, 3)), np.zeros((n, n))
     power, response = np.eye(3), [g]  # response[m]: the state m steps after a unit input
     for k in range(n):
@@ -150,7 +153,7 @@ def horizon_tracking_gain(layers: int, per_layer: int, weights: TrackingWeights 
     for k in range(n):
         for j in range(k + 1):
             b[k, j] = response[k - j][0]
-    times, knots = np.arange(1, n + 1) / per_layer, np.arange(layers)
+    times, knots = (np.arange(1, n + 1) + flown) / per_layer, np.arange(layers)
     lines = np.maximum(0.0, 1.0 - np.abs(times[:, None] - knots[None, :]))  # r = lines @ w: the straight joins
     w = weights
     first = np.linalg.solve(w.horizon_p * b.T @ b + w.horizon_u * np.eye(n), w.horizon_p * b.T)[0]

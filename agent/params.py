@@ -47,6 +47,7 @@ class Params:
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     tracker: str = "horizon"  # a plan is tracked by the finite-horizon LQR over its cells; "spline": the paper's
+    plan_every: int = 2  # ticks: a planner plans on ticks that are multiples of this (one layer) and flies its plan between
     hold_reversal: bool = True  # the horizon tracker flies a plan up to its first step back, that cell held
     spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
@@ -67,6 +68,8 @@ class Params:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if self.dt_plan < self.dt:
             raise ValueError("dt_plan must be at least dt")
+        if not 1 <= self.plan_every < (self.layers - 1) * round(self.dt_plan / self.dt):
+            raise ValueError(f"plan_every must be at least 1 and shorter than a plan, got {self.plan_every!r}")
         if self.safety.evasion_starts < 0:
             raise ValueError(f"evasion_starts must be at least 0, got {self.safety.evasion_starts!r}")
 

@@ -217,13 +217,13 @@ def tracking_input(state: np.ndarray, ref: np.ndarray, jerk: np.ndarray, gain: n
 
 
 def horizon_input(state: np.ndarray, cells: np.ndarray, dt: float, dt_layer: float, alpha: float,
-                  weights: TrackingWeights = TrackingWeights()) -> np.ndarray:
+                  weights: TrackingWeights = TrackingWeights(), flown: int = 0) -> np.ndarray:
     """The horizon tracker's input (2,) for `state` (6,) and the planned cell centres `cells` (L, 2), L >= 2,
-    at layers 0..L-1 (layer 0: the agent's own cell)."""
+    at layers 0..L-1 (layer 0: the agent's own cell when planned), `flown` control periods after the plan."""
     pts = np.asarray(cells, dtype=np.float64)
     if pts.ndim != 2 or len(pts) < 2:
         raise ValueError(f"a plan to track needs at least two cells (L, 2), got shape {pts.shape}")
-    h, k = horizon_tracking_gain(len(pts), int(round(dt_layer / dt)), weights, dt, alpha)
+    h, k = horizon_tracking_gain(len(pts), int(round(dt_layer / dt)), weights, dt, alpha, int(flown))
     return np.array([h @ pts[:, 0] - k @ state[0::2], h @ pts[:, 1] - k @ state[1::2]])
 
 

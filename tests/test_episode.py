@@ -150,7 +150,7 @@ def test_a_dense_arena_captures_without_collision():
     assert s["captured"] and s["collisions"] == 0, s
 
 
-PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline")
+PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline", plan_every=1)
 
 
 @pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
@@ -162,7 +162,7 @@ def test_the_papers_variant_still_hunts(kind, m, seed):
 
 
 @pytest.mark.parametrize("bad", ["connectivity=5", "k_s=abc", "cell=-1", "safety_layer=maybe", "plan_goal=center",
-                                 "evasion_starts=2.5", "evasion_starts=-1"])
+                                 "evasion_starts=2.5", "evasion_starts=-1", "plan_every=0", "plan_every=31"])
 def test_bad_param_values_are_one_clear_error(bad, capsys):
     assert main(["sim", "--inprocess", "--param", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -197,3 +197,29 @@ def test_a_silent_drone_does_what_the_firmware_does_and_a_held_one_brakes_no_har
     assert list(sim.agent_ids) == [1] and sim.falls == [(pytest.approx(3.0, abs=0.11), 0)]  # motors off after 2 s: gone
     held = np.array(speeds[1])
     assert abs(held[-1]) < 0.1 and np.max(-np.diff(held)) / sim.dt < max_acceleration()  # braked, within the limit
+
+
+@pytest.mark.parametrize("every", [1, 2])
+def test_a_planner_plans_on_planning_ticks_only_and_flies_its_plan_in_between(monkeypatch, every):
+    turns, planning = [], []
+    asked = ReservationTable.turn
+
+    def turn(self, round_id, agent_id, priority):
+        turns.append((round_id, agent_id))
+        return asked(self, round_id, agent_id, priority)
+
+    def observe(world, intent, action):
+        if action.setpoint.mode == "plan":
+            planning.append((int(world.tick), int(intent.priority[1]), action.path.copy()))
+
+    monkeypatch.setattr(ReservationTable, "turn", turn)
+    run_mpc(sc.generate("moving", 30, 5, 3), Params().with_overrides({"plan_every": every}), time_limit=15.0,
+            observe=observe)
+    planned = {(tick, a) for tick, a in turns}
+    ticks = {(tick, a): path for tick, a, path in planning}
+    on = [(tick, a) for tick, a in ticks if (tick - 1, a) in ticks]  # planning on from the tick before
+    assert len(on) > 20
+    for tick, a in on:
+        fresh = tick % every == 0
+        assert ((tick, a) in planned) == fresh
+        assert fresh or np.array_equal(ticks[tick, a], ticks[tick - 1, a])  # the plan made a tick ago, flown on

@@ -49,6 +49,19 @@ def test_the_horizon_tracker_holds_still_on_a_still_plan_and_adds_nothing_to_a_p
     assert off[0] < 0 and abs(off[1]) < 1e-9  # 0.1 m east of a still plan: pulled back west
 
 
+def test_a_plan_flown_on_for_a_tick_is_tracked_from_where_it_is_now():
+    # a plan made one tick ago, flown exactly so far: nothing to correct with the tick counted, a pull back
+    # (the plan taken as made now, the agent a tick ahead of it) without
+    p = Params()
+    here, velocity = np.array([5.125, 6.375]), np.array([1.25, -0.625])
+    line = here + np.arange(16)[:, None] * velocity * p.dt_plan
+    now = np.array([*(here + velocity * p.dt), *velocity, 0, 0])
+    assert np.allclose(horizon_input(now, line, p.dt, p.dt_plan, p.alpha, flown=1), 0.0, atol=1e-9)
+    assert horizon_input(now, line, p.dt, p.dt_plan, p.alpha) @ velocity < -0.1
+    with pytest.raises(ValueError):
+        horizon_input(now, line, p.dt, p.dt_plan, p.alpha, flown=30)  # past the plan's end
+
+
 @pytest.mark.parametrize("waits", [1, 2, 15])
 def test_the_horizon_tracker_pushes_an_agent_at_rest_along_a_step_then_wait(waits):
     p = Params()
