@@ -1,4 +1,5 @@
-"""benchmarks/flicker.py: a one-tick reversal of a planning agent's input is counted, nothing else is."""
+"""benchmarks/flicker.py: a reversal of a planning agent's input for a tick or two and back is counted, nothing
+else is."""
 
 import importlib.util
 from pathlib import Path
@@ -16,13 +17,21 @@ _spec.loader.exec_module(flicker)
 E, W, N = np.array([1.0, 0.0]), np.array([-1.0, 0.0]), np.array([0.0, 1.0])
 
 
-def test_only_a_reversal_for_one_tick_and_back_is_a_flicker():
+def test_at_one_tick_only_a_reversal_for_one_tick_and_back_is_a_flicker():
+    assert flicker.flickers([E, W, E], 1) == 1
+    assert flicker.flickers([E, W, E, W, E], 1) == 3  # dithering: every inner tick
+    assert flicker.flickers([E, W, W, E], 1) == 0  # turned round for two ticks: a decision, not a flicker
+    assert flicker.flickers([E, E, W, W], 1) == 0  # turned round once
+    assert flicker.flickers([E, N, E], 1) == 0  # a quarter turn is not a reversal
+    assert flicker.flickers([E, None, W, E], 1) == 0  # not planning in between: no three ticks to compare
+
+
+def test_by_default_a_reversal_for_two_ticks_counts_once_too():
+    # an agent that plans every other tick and flies its plan in between flickers for two ticks
+    assert flicker.flickers([E, W, W, E]) == 1
     assert flicker.flickers([E, W, E]) == 1
-    assert flicker.flickers([E, W, E, W, E]) == 3  # dithering: every inner tick
-    assert flicker.flickers([E, W, W, E]) == 0  # turned round for two ticks: a decision, not a flicker
-    assert flicker.flickers([E, E, W, W]) == 0  # turned round once
-    assert flicker.flickers([E, N, E]) == 0  # a quarter turn is not a reversal
-    assert flicker.flickers([E, None, W, E]) == 0  # not planning in between: no three ticks to compare
+    assert flicker.flickers([E, W, W, W, E]) == 0  # three ticks: a decision
+    assert flicker.flickers([E, W, N, E]) == 0  # not the same way back for both ticks
 
 
 def test_a_path_heads_along_its_first_move():
