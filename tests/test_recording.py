@@ -11,6 +11,7 @@ import jsonschema
 import pytest
 
 from agent.messages import Setpoint
+from agent.params import Params
 from tests.test_distributed import HUNT, ROOT, client, leftovers, prefix, router
 from tools import recording
 from world.messages import WorldState
@@ -87,7 +88,10 @@ def test_the_coordinators_decisions_are_in_the_file_every_turn_and_grant_with_ro
         assert sorted(p[1] for p in r.priorities) == list(range(5))
     planned = {(m.message["tick"], m.message["id"]) for m in msgs if m.topic.endswith("/status") and m.message["mode"] == "plan"}
     turns = {(r.round, d.agent_id) for r in records for d in r.decisions if d.op == "turn" and d.ok}
-    assert planned and planned <= turns  # every plan came with a granted turn
+    every = Params().plan_every
+    fresh = {(t, a) for t, a in planned if t % every == 0 or (t - 1, a) not in planned}
+    assert planned and fresh <= turns  # every plan made came with a granted turn
+    assert planned - fresh and not (planned - fresh) & turns  # flown on between planning ticks: no turn
 
 
 def test_replay_republishes_equal_messages(recorded, tmp_path):
