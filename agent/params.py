@@ -47,7 +47,7 @@ class Params:
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
     tracker: str = "horizon"  # a plan is tracked by the finite-horizon LQR over its cells; "spline": the paper's
-    plan_every: int = 2  # ticks: a planner plans on ticks that are multiples of this (one layer) and flies its plan between
+    plan_every: int = 1  # ticks: a planner plans on ticks that are multiples of this and flies its plan in between
     hold_reversal: bool = True  # the horizon tracker flies a plan up to its first step back, that cell held
     spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)

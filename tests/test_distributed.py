@@ -56,10 +56,10 @@ def run_swarm(*args: str, timeout: float = 240) -> dict:
     return summary
 
 
-@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1")])
+@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=2")])
 def test_lockstep_equals_inprocess(scenario):
-    kind, m, seed = scenario
-    flags = ["--scenario", kind, "--obstacles", m, "--seed", seed]
+    kind, m, seed, *params = scenario
+    flags = ["--scenario", kind, "--obstacles", m, "--seed", seed] + [f for p in params for f in ("--param", p)]
     code, ref, err = hunt("sim", "--inprocess", "--json", *flags)
     assert code == 0, err
     got = run_swarm("--lockstep", *flags)

@@ -11,10 +11,12 @@ import jsonschema
 import pytest
 
 from agent.messages import Setpoint
-from agent.params import Params
 from tests.test_distributed import HUNT, ROOT, client, leftovers, prefix, router
 from tools import recording
 from world.messages import WorldState
+
+
+EVERY = 2  # the recorded planners plan every other tick (`plan_every`), so the turns they skip are seen too
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +25,8 @@ def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "hunt.mcap"
     tag = prefix()
     p = subprocess.run(HUNT + ["sim", "--lockstep", "--json", "--prefix", tag, "--obstacles", "10", "--seed", "0",
-                               "--record", str(path)], capture_output=True, text=True, timeout=240, cwd=ROOT)
+                               "--param", f"plan_every={EVERY}", "--record", str(path)],
+                       capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-2000:]
     assert leftovers(tag) == []
     return str(path), tag, json.loads(p.stdout.strip().splitlines()[-1])
@@ -88,8 +91,7 @@ def test_the_coordinators_decisions_are_in_the_file_every_turn_and_grant_with_ro
         assert sorted(p[1] for p in r.priorities) == list(range(5))
     planned = {(m.message["tick"], m.message["id"]) for m in msgs if m.topic.endswith("/status") and m.message["mode"] == "plan"}
     turns = {(r.round, d.agent_id) for r in records for d in r.decisions if d.op == "turn" and d.ok}
-    every = Params().plan_every
-    fresh = {(t, a) for t, a in planned if t % every == 0 or (t - 1, a) not in planned}
+    fresh = {(t, a) for t, a in planned if t % EVERY == 0 or (t - 1, a) not in planned}
     assert planned and fresh <= turns  # every plan made came with a granted turn
     assert planned - fresh and not (planned - fresh) & turns  # flown on between planning ticks: no turn
 
