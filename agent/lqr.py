@@ -137,7 +137,7 @@ def horizon_tracking_gain(layers: int, per_layer: int, weights: TrackingWeights 
 
     It minimises sum_k horizon_p (p_k - r_k)^2 + horizon_u u_k^2, k = 1..N (inputs from 0), under the lagged
     model, r_k the cells joined by straight lines at their layer times: a least-squares problem in the
-    stacked inputs, p = A s_0 + B U, whose solution's first row is taken (the plan is redone every layer)."""
+    stacked inputs, p = A s_0 + B U, whose solution's first row is taken (the plan is redone every planning tick)."""
     fx, fu = discrete_model(dt, alpha)
     axis = [0, 2, 4]
     f, g = fx[np.ix_(axis, axis)], fu[axis, 0]

@@ -5,8 +5,9 @@ the drone is told). A flicker is a run of at most `--longest` ticks (default 2: 
 flown for two ticks, `plan_every=2`, flickers for) whose inputs are opposite (cosine below -0.5) to the inputs
 of the tick before and the tick after the run, those two agreeing (cosine above 0.5), all at least LEAST
 m/s^2: a route that turns round and back, or a plan that goes, waits, goes again (the tracker accelerates,
-brakes, accelerates). `--longest 1` is the count docs/results.md gave before 2026-12-23 (one tick only). `route` counts the ticks whose planned path's first move (the first waypoint off its start
-within HEAD layers) flickers the same way.
+brakes, accelerates). `--longest 1` is the count docs/results.md gave before 2026-12-23 (one tick only).
+`route` counts the ticks whose planned path's first move (the first waypoint off its start within HEAD
+layers) flickers the same way.
 
     python benchmarks/flicker.py [--scenario static,moving] [--obstacles 10,30,50] [--episodes 10] [--seed 0]
         [--param NAME=VALUE ...] [--workers 2] [--longest 2]
