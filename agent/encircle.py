@@ -215,27 +215,48 @@ def _encirclement_inputs(states, target, phi_d, r_d, k_self_t, k_other_t, arc_sa
 
 def predict_encirclement(
     states: np.ndarray, target_p: np.ndarray, target_v: np.ndarray, phi_d: np.ndarray, r_d: float,
-    law: EncirclementLaw, steps: int,
+    law: EncirclementLaw, steps: int, held: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 3, step 1: all agents following the encirclement law for `steps` steps of the law's period,
     the target at constant velocity from `target_p`. Returns positions (steps + 1, N, 2) and the final states
-    (N, 6), from which a longer prediction continues."""
+    (N, 6), from which a longer prediction continues.
+
+    `held` (N bools): those agents stay where they are and keep the radial error they have now (its rates
+    zero), so the others' simultaneity term sees them as not coming in: the prediction of the encircling
+    agents' paths that the planners book around (`Forecast.claim_cells`)."""
     d = law.drone
     fx, fu = discrete_model(d.dt, d.alpha)
+    held = np.zeros(len(states), dtype=np.bool_) if held is None else np.asarray(held, dtype=np.bool_)
     return _predict(floats(states), floats(target_p), floats(target_v), floats(phi_d), float(r_d), law.k_self.T,
-                    law.k_other.T, law.arc_sat, d.v_max, d.a_max, fx.T, fu.T, d.dt, int(steps))
+                    law.k_other.T, law.arc_sat, d.v_max, d.a_max, fx.T, fu.T, d.dt, int(steps), held)
 
 
 @jit
-def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max, fx_t, fu_t, dt, steps):
+def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max, fx_t, fu_t, dt, steps,
+             held):
     out = np.empty((steps + 1, states.shape[0], 2))
     x = states.copy()
     out[0] = x[:, 0:2]
     target = np.zeros(6)
+    target[0:2] = target_p
+    target[2:4] = target_v
+    e_held, _ = _polar_errors(x, target, phi_d, r_d, arc_sat)
     for k in range(steps):
         target[0:2] = target_p + target_v * (k * dt)
         target[2:4] = target_v
-        x = advance(x, _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max), fx_t, fu_t)
+        if not held.any():
+            x = advance(x, _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max), fx_t, fu_t)
+        else:
+            e, phi = _polar_errors(x, target, phi_d, r_d, arc_sat)
+            for i in range(x.shape[0]):
+                if held[i]:
+                    e[i, 0], e[i, 1] = e_held[i, 0], e_held[i, 1]
+                    e[i, 2:] = 0.0
+            u = limit_input_kernel(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], x, v_max, a_max)
+            moved = advance(x, u, fx_t, fu_t)
+            for i in range(x.shape[0]):
+                if held[i]:
+                    moved[i] = x[i]
+            x = moved
         out[k + 1] = x[:, 0:2]
     return out, x
-

@@ -10,8 +10,9 @@ plans around the claims of every better-ranked agent and books its path; every a
 Planning ticks are every `plan_every` ticks (1: every tick): between them a planner flies the plan it made
 and takes no turn (an agent that has just started planning plans at once).
 Encircling (and beta) agents rank (0, id) and send no path: the planners derive theirs from the joint
-prediction (`coordinator.table.derived_claims`); planners rank (1, id). So when the turns go in priority order
-every planner plans around every non-planner's path (step 11) and every higher-ranked planner's (Algorithm 2).
+prediction with the planners held (`coordinator.table.derived_claims`, `Forecast.claim_cells`); planners
+rank (1, id). So when the turns go in priority order every planner plans around every non-planner's path
+(step 11) and every higher-ranked planner's (Algorithm 2).
 
 What every agent computes identically from the same world state (the angle assignment, the joint prediction,
 the cost grid) sits in a `Forecast`; agents sharing a process share it through a `ForecastCache`.
@@ -65,6 +66,7 @@ class Forecast:
     _grid: costgrid.Grid | None = field(default=None, repr=False)
     _slots: dict = field(default_factory=dict, repr=False)  # by time: every row's place on the ring
     _cells: dict = field(default_factory=dict, repr=False)  # by row: its predicted path's cells
+    _held: dict = field(default_factory=dict, repr=False)  # by planner set: the prediction with them held
 
     @staticmethod
     def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
@@ -223,6 +225,33 @@ class Forecast:
         except KeyError:
             return None
 
+    def claim_cells(self, agent_id: int, encircling: frozenset) -> np.ndarray | None:
+        """A non-planner's path as the planners book around it (`derived_claims`): the joint prediction with
+        every agent but the `encircling` ones held where it is, keeping its radial error
+        (`Params.hold_planners`). At a planner's turn every encircling agent has ranked before it and is
+        known; the others plan. The joint law has every agent come in, so it would predict that an encircling
+        agent the simultaneity term holds off the ring moves in as the planners come; planners waiting behind
+        it for that wait for ever, while it waits for them. With the planners held, it is predicted to stay
+        off the ring, and they go round it. None: not in this world state."""
+        ids = [int(a) for a in self.world.agent_ids]
+        if agent_id not in ids:
+            return None
+        key = frozenset(a for a in ids if a not in encircling)
+        if not self.params.hold_planners or not key:
+            return self.agent_cells(agent_id)
+        if key not in self._held:
+            w, p = self.world, self.params
+            held = np.array([a in key for a in ids])
+            pred, _ = predict_encirclement(w.agent_states, w.target_position, w.target_velocity, self.phi_d,
+                                           w.ring.radius, self.law_pred, p.layers - 1, held)
+            self._held[key] = {}, pred
+        cells, pred = self._held[key]
+        row = ids.index(agent_id)
+        if row not in cells:
+            cells[row] = self.grid.cell_of(pred[:, row])
+            cells[row].setflags(write=False)
+        return cells[row]
+
     def interacts(self, row: int, window: float) -> bool:
         """Algorithm 3, step 5: would the encirclement law bring this agent within the beta range of an
         obstacle, a wall or another agent (all following the same law) within `window` seconds? Of two agents
@@ -379,7 +408,9 @@ class Hunter:
             turn = table.turn(world.tick, self.agent_id, intent.priority)
             if turn is None:
                 return None
-            claims = derived_claims(world.tick, turn.priorities, fc.agent_cells) + list(turn.claims)
+            encircling = frozenset(agent for cls, agent in turn.priorities if cls == ENCIRCLE_CLASS)
+            claims = derived_claims(world.tick, turn.priorities, lambda agent: fc.claim_cells(agent, encircling))
+            claims += list(turn.claims)
             reserved = planner.footprint_mask(cost.shape, claims, self.agent_id, p.footprint)
             cells = planner.plan(cost, reserved, start, goal, p.j_t, p.j_s, p.connectivity, fc.grid_graph(),
                                  p.margin_wavefront)

@@ -353,16 +353,25 @@ def encirclement_inputs(states, target, phi_d, r_d, law):
     return limit_input(u, states, law.drone.v_max, law.drone.a_max)
 
 
-def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps):
+def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps, held=None):
     dt, alpha = law.drone.dt, law.drone.alpha
+    held = np.zeros(len(states), dtype=bool) if held is None else np.asarray(held, dtype=bool)
     out = np.empty((steps + 1, len(states), 2))
     x = states.copy()
     out[0] = x[:, 0:2]
     zero = np.zeros(2)
+    e_held = polar_errors(x, np.concatenate([target_p, target_v, zero]), phi_d, r_d, law.arc_sat)[0].copy()
+    e_held[:, 2:] = 0.0
     for k in range(steps):
         target = np.concatenate([target_p + target_v * (k * dt), target_v, zero])
-        u = encirclement_inputs(x, target, phi_d, r_d, law)
-        x = step(x, u, dt, alpha)
+        if not held.any():
+            u = encirclement_inputs(x, target, phi_d, r_d, law)
+        else:
+            e, phi = polar_errors(x, target, phi_d, r_d, law.arc_sat)
+            e[held] = e_held[held]
+            u = limit_input(polar_inputs(e, phi, law.k_self, law.k_other) + target[4:6], x, law.drone.v_max,
+                            law.drone.a_max)
+        x = np.where(held[:, None], x, step(x, u, dt, alpha))
         out[k + 1] = x[:, 0:2]
     return out, x
 

@@ -2,12 +2,14 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from agent import hunter as hunter_module
 from agent.dynamics import acceleration_to_setpoint
+from agent.encircle import EncirclementLaw
 from agent.hunter import Hunter
 from agent.params import Params
 from agent.safety import safe_input
@@ -38,6 +40,37 @@ def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it()
     # smaller id used to wait for the larger to plan: pressed against it for 20 s, not captured in 30 s
     s = run("static", 50, 3011)
     assert s["captured"] and s["collisions"] == 0, s
+
+
+def test_planners_queued_behind_an_agent_the_simultaneity_term_holds_go_round_it():
+    # static-50 seed 28236: agent 0, settled 0.4 m off the ring (the planners' radial errors hold it there),
+    # stands in the way of three planners; the joint prediction had it move in as they came, so their plans
+    # waited for it and it for them, for 25 s. Predicted with the planners held, it stays, and they go round
+    s = run("static", 50, 28236)
+    assert s["captured"] and s["collisions"] == 0, s
+    assert not run("static", 50, 28236, hold_planners=False)["captured"]
+
+
+def test_the_planners_book_around_an_encircling_path_predicted_with_the_planners_held():
+    # agent 0 where the radial errors of two far agents hold it (3 m off the ring each); the joint law has
+    # all three come in, agent 0 too; held, the two stay out, and agent 0's path stays where it is
+    p = Params()
+    law = EncirclementLaw.build(3, p.weights, replace(p.drone, dt=p.dt_plan))
+    held_off = -law.k_other[0, 0] * 6.0 / law.k_self[0, 0]
+    target, states = np.array([7.5, 7.5]), np.zeros((3, 6))
+    for i, (r, a) in enumerate([(1.0 + held_off, 0.0), (4.0, 2 * math.pi / 3), (4.0, 4 * math.pi / 3)]):
+        states[i, 0:2] = target + r * np.array([math.cos(a), math.sin(a)])
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.arange(3), states, np.full(3, 0.2))
+    fc = Hunter(0).prepare(world).forecast
+    start = fc.grid.cell_of(states[0:1, 0:2])[0]
+    held, joint = fc.claim_cells(0, frozenset({0})), fc.agent_cells(0)
+    assert (held == start).all()
+    assert start[0] - joint[-1][0] >= 2 and (joint[:, 1] == start[1]).all()  # in along the x axis
+    assert np.array_equal(fc.claim_cells(0, frozenset({0, 1, 2})), joint)  # no planner: the joint path
+    assert fc.claim_cells(7, frozenset({0})) is None
+    off = Hunter(0, Params(hold_planners=False)).prepare(world).forecast
+    assert np.array_equal(off.claim_cells(0, frozenset({0})), joint)
 
 
 def test_agents_cut_off_by_a_gap_the_grid_closes_get_through_it():

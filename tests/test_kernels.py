@@ -130,6 +130,8 @@ def test_encirclement_kernels_equal_the_reference_to_the_bit():
         assert same(encircle.encirclement_inputs(x, target, phi_d, 1.0, law), ref.encirclement_inputs(x, target, phi_d, 1.0, law))
         args = (x, target[0:2], target[2:4], phi_d, 1.0, law, 15)
         assert same(encircle.predict_encirclement(*args), ref.predict_encirclement(*args))
+        held = rng.random(n) < 0.4
+        assert same(encircle.predict_encirclement(*args, held), ref.predict_encirclement(*args, held))
         u = rng.normal(size=(n, 2)) * 3
         assert same(limits.limit_input(u, x, 1.5, 2.5), ref.limit_input(u, x, 1.5, 2.5))
         assert same(dynamics.step(x, u, 0.1), ref.step(x, u, 0.1))

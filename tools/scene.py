@@ -151,7 +151,8 @@ class Observer:
     def reservations(self, round_id: int) -> dict:
         """The round's priorities and held cells: each planner's path as it booked it, and, in a round with a
         planner, each other agent's predicted path, which the planners keep clear of (they book it for it as
-        far as it is free: `coordinator.table.derived_claims`; not redone here, it costs 20 ms at 20 agents)."""
+        far as it is free, predicted with the planners held: `coordinator.table.derived_claims`,
+        `Forecast.claim_cells`; not redone here, it costs 20 ms at 20 agents)."""
         world = self.world
         prio = self.priorities.get(round_id, {})
         claims = []
