@@ -56,7 +56,7 @@ def run_swarm(*args: str, timeout: float = 240) -> dict:
     return summary
 
 
-@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=2")])
+@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=1")])
 def test_lockstep_equals_inprocess(scenario):
     kind, m, seed, *params = scenario
     flags = ["--scenario", kind, "--obstacles", m, "--seed", seed] + [f for p in params for f in ("--param", p)]

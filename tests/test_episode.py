@@ -183,7 +183,8 @@ def test_a_dense_arena_captures_without_collision():
     assert s["captured"] and s["collisions"] == 0, s
 
 
-PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline")
+PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline", plan_every=1,
+             hold_planners=False)
 
 
 @pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
