@@ -11,7 +11,10 @@ The search is a nonlinear programme (maximise t subject to every clearance >= t)
 several starts: no input, the inputs the agent flew, and full tilt in 8 directions. It shares nothing with the
 safety layer but the drone model.
 
-    python benchmarks/unavoidable.py episodes.jsonl [--max-episodes N] [--plot DIR]
+    python benchmarks/unavoidable.py episodes.jsonl [--param NAME=VALUE ...] [--max-episodes N] [--plot DIR]
+
+The episodes are replayed with the default parameters and the `--param`s given: pass the bench's own. A
+replay whose collisions differ from the log's is named in a warning line.
 """
 
 from __future__ import annotations
@@ -120,7 +123,7 @@ def flown_inputs(states: np.ndarray, dt: float = DT, alpha: float = ALPHA) -> np
     return (states[1:, 4:6] - e * states[:-1, 4:6]) / (1 - e)
 
 
-def check_episode(entry: dict) -> list[dict]:
+def check_episode(entry: dict, overrides: dict | None = None) -> list[dict]:
     """Every collision with a moving obstacle in one logged MPC episode, each with the search's verdict."""
     from agent.params import Params
     from failures import replay  # benchmarks/ is on the path of a script and of its spawned workers
@@ -128,7 +131,11 @@ def check_episode(entry: dict) -> list[dict]:
     from world import generator
 
     scenario = generator.generate(entry["kind"], entry["obstacles"], 5, entry["seed"], min_gap=entry["min_gap"])
-    episode = run_mpc(scenario, Params())
+    episode = run_mpc(scenario, Params().with_overrides(overrides or {}))
+    if episode.summary["collisions"] != entry["collisions"]:
+        print(f"unavoidable: warning: {entry['kind']}-{entry['obstacles']} seed {entry['seed']} replays with "
+              f"{episode.summary['collisions']} collisions, the log has {entry['collisions']}: other parameters?",
+              flush=True)
     log, _ = replay(episode)
     tr = episode.trace
     moving = np.array([o.velocity != (0.0, 0.0) for o in scenario.obstacles], dtype=bool)
@@ -151,7 +158,7 @@ def check_episode(entry: dict) -> list[dict]:
     return out
 
 
-def plot(event: dict, folder: str) -> str:
+def plot(event: dict, folder: str, overrides: dict | None = None) -> str:
     """The unavoidable event: the obstacles and agents over the window, the best escape the search found."""
     import matplotlib
 
@@ -163,7 +170,7 @@ def plot(event: dict, folder: str) -> str:
     from world import generator
 
     scenario = generator.generate(event["kind"], event["obstacles"], 5, event["seed"])
-    tr = run_mpc(scenario, Params()).trace
+    tr = run_mpc(scenario, Params().with_overrides(overrides or {})).trace
     k0, a = event["start"], event["agent"]
     k1 = min(len(tr.times) - 1, k0 + len(event["path"]))
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -192,12 +199,22 @@ def main() -> None:
     p.add_argument("--max-episodes", type=int, default=None)
     p.add_argument("--plot", metavar="DIR", help="a picture of every unavoidable event")
     p.add_argument("--json", metavar="FILE", help="every event with its verdict")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="as the bench ran")
     args = p.parse_args()
+    if any("=" not in kv for kv in args.param):
+        p.error("--param takes NAME=VALUE")
+    overrides = dict(kv.split("=", 1) for kv in args.param)
+    try:
+        from agent.params import Params
+
+        Params().with_overrides(overrides)
+    except (KeyError, TypeError, ValueError) as e:
+        p.error(f"bad --param: {e}")
     entries = [json.loads(line) for line in open(args.log)]
     todo = [e for e in entries if e["method"] == "mpc" and e["collision_kinds"]["obstacle"] and e["kind"] == "moving"]
     todo = todo[: args.max_episodes]
     with get_context("spawn").Pool(2) as pool:
-        events = [ev for evs in pool.map(check_episode, todo) for ev in evs]
+        events = [ev for evs in pool.starmap(check_episode, [(e, overrides) for e in todo]) for ev in evs]
     avoidable = [e for e in events if e["avoidable"]]
     print(f"{len(events)} collisions with moving obstacles in {len(todo)} episodes: {len(avoidable)} avoidable, "
           f"{len(events) - len(avoidable)} unavoidable by the search")
@@ -211,7 +228,7 @@ def main() -> None:
         os.makedirs(args.plot, exist_ok=True)
         for e in events:
             if not e["avoidable"]:
-                print("wrote", plot(e, args.plot))
+                print("wrote", plot(e, args.plot, overrides))
 
 
 if __name__ == "__main__":
