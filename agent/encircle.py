@@ -245,7 +245,8 @@ def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sa
         target[0:2] = target_p + target_v * (k * dt)
         target[2:4] = target_v
         if not held.any():
-            x = advance(x, _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max), fx_t, fu_t)
+            u = _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max)
+            x = advance(x, u, fx_t, fu_t)
         else:
             e, phi = _polar_errors(x, target, phi_d, r_d, arc_sat)
             for i in range(x.shape[0]):

@@ -7,8 +7,9 @@ The two calls serve every clock: the in-process loop calls `act` in priority ord
 agent process with the coordinator's. `prepare` reads no table; it keeps one bit of state, whether the agent
 planned last tick (leaving the planner takes a longer clear horizon). In `act` a planner waits for its turn,
 plans around the claims of every better-ranked agent and books its path; every agent then says it is done.
-Planning ticks are every `plan_every` ticks (2: once a 0.2 s layer; 1: every tick, as the paper): between them a planner flies the plan it made
-and takes no turn (an agent that has just started planning plans at once).
+Planning ticks are every `plan_every` ticks (2: once a 0.2 s layer; 1: every tick, as the paper): between
+them a planner flies the plan it made and takes no turn (an agent that has just started planning plans at
+once).
 Encircling (and beta) agents rank (0, id) and send no path: the planners derive theirs from the joint
 prediction with the planners held (`coordinator.table.derived_claims`, `Forecast.claim_cells`); planners
 rank (1, id). So when the turns go in priority order every planner plans around every non-planner's path
