@@ -240,24 +240,20 @@ def _predict(states, target_p, target_v, phi_d, r_d, k_self_t, k_other_t, arc_sa
     target = np.zeros(6)
     target[0:2] = target_p
     target[2:4] = target_v
-    e_held, _ = _polar_errors(x, target, phi_d, r_d, arc_sat)
+    e_held = _polar_errors(x, target, phi_d, r_d, arc_sat)[0] if held.any() else np.zeros((0, 6))
     for k in range(steps):
         target[0:2] = target_p + target_v * (k * dt)
         target[2:4] = target_v
-        if not held.any():
-            u = _encirclement_inputs(x, target, phi_d, r_d, k_self_t, k_other_t, arc_sat, v_max, a_max)
-            x = advance(x, u, fx_t, fu_t)
-        else:
-            e, phi = _polar_errors(x, target, phi_d, r_d, arc_sat)
-            for i in range(x.shape[0]):
-                if held[i]:
-                    e[i, 0], e[i, 1] = e_held[i, 0], e_held[i, 1]
-                    e[i, 2:] = 0.0
-            u = limit_input_kernel(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], x, v_max, a_max)
-            moved = advance(x, u, fx_t, fu_t)
-            for i in range(x.shape[0]):
-                if held[i]:
-                    moved[i] = x[i]
-            x = moved
+        e, phi = _polar_errors(x, target, phi_d, r_d, arc_sat)  # `_encirclement_inputs`, the held rows replaced
+        for i in range(x.shape[0]):
+            if held[i]:
+                e[i, 0], e[i, 1] = e_held[i, 0], e_held[i, 1]
+                e[i, 2:] = 0.0
+        u = limit_input_kernel(_polar_inputs(e, phi, k_self_t, k_other_t) + target[4:6], x, v_max, a_max)
+        moved = advance(x, u, fx_t, fu_t)
+        for i in range(x.shape[0]):
+            if held[i]:
+                moved[i] = x[i]
+        x = moved
         out[k + 1] = x[:, 0:2]
     return out, x

@@ -67,7 +67,7 @@ class Forecast:
     _grid: costgrid.Grid | None = field(default=None, repr=False)
     _slots: dict = field(default_factory=dict, repr=False)  # by time: every row's place on the ring
     _cells: dict = field(default_factory=dict, repr=False)  # by row: its predicted path's cells
-    _held: dict = field(default_factory=dict, repr=False)  # by planner set: the prediction with them held
+    _held: dict = field(default_factory=dict, repr=False)  # by held set: every row's predicted cells with them held
 
     @staticmethod
     def build(world: WorldState, phi_base: np.ndarray, params: Params) -> "Forecast":
@@ -234,24 +234,21 @@ class Forecast:
         agent the simultaneity term holds off the ring moves in as the planners come; planners waiting behind
         it for that wait for ever, while it waits for them. With the planners held, it is predicted to stay
         off the ring, and they go round it. None: not in this world state."""
-        ids = [int(a) for a in self.world.agent_ids]
-        if agent_id not in ids:
+        w, p = self.world, self.params
+        try:
+            row = w.index_of(agent_id)
+        except KeyError:
             return None
-        key = frozenset(a for a in ids if a not in encircling)
-        if not self.params.hold_planners or not key:
-            return self.agent_cells(agent_id)
+        held = np.array([int(a) not in encircling for a in w.agent_ids])
+        key = frozenset(np.flatnonzero(held).tolist())
+        if not p.hold_planners or not key:
+            return self.layer_cells(row)
         if key not in self._held:
-            w, p = self.world, self.params
-            held = np.array([a in key for a in ids])
             pred, _ = predict_encirclement(w.agent_states, w.target_position, w.target_velocity, self.phi_d,
                                            w.ring.radius, self.law_pred, p.layers - 1, held)
-            self._held[key] = {}, pred
-        cells, pred = self._held[key]
-        row = ids.index(agent_id)
-        if row not in cells:
-            cells[row] = self.grid.cell_of(pred[:, row])
-            cells[row].setflags(write=False)
-        return cells[row]
+            self._held[key] = self.grid.cell_of(pred)  # (layers, N, 2)
+            self._held[key].setflags(write=False)
+        return self._held[key][:, row]
 
     def interacts(self, row: int, window: float) -> bool:
         """Algorithm 3, step 5: would the encirclement law bring this agent within the beta range of an

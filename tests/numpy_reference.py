@@ -364,13 +364,10 @@ def predict_encirclement(states, target_p, target_v, phi_d, r_d, law, steps, hel
     e_held[:, 2:] = 0.0
     for k in range(steps):
         target = np.concatenate([target_p + target_v * (k * dt), target_v, zero])
-        if not held.any():
-            u = encirclement_inputs(x, target, phi_d, r_d, law)
-        else:
-            e, phi = polar_errors(x, target, phi_d, r_d, law.arc_sat)
-            e[held] = e_held[held]
-            u = limit_input(polar_inputs(e, phi, law.k_self, law.k_other) + target[4:6], x, law.drone.v_max,
-                            law.drone.a_max)
+        e, phi = polar_errors(x, target, phi_d, r_d, law.arc_sat)
+        e[held] = e_held[held]
+        u = limit_input(polar_inputs(e, phi, law.k_self, law.k_other) + target[4:6], x, law.drone.v_max,
+                        law.drone.a_max)
         x = np.where(held[:, None], x, step(x, u, dt, alpha))
         out[k + 1] = x[:, 0:2]
     return out, x
