@@ -168,23 +168,32 @@ def hold_velocity(start: np.ndarray, t, deceleration: float = HOLD_DECELERATION,
     return start * lead / np.maximum(speed, 1e-9)
 
 
+def clamp_tilt(roll_deg: float, pitch_deg: float, max_tilt_deg: float = MAX_TILT_DEG) -> tuple[float, float, bool]:
+    """(roll, pitch) scaled down, direction kept, so the drone's combined tilt hypot(roll, pitch) is at most
+    max_tilt_deg; (roll, pitch, clamped). The attitude limit is a disc, as the controller's a_max is. An angle a
+    rounding beyond the limit (a_max along an axis is 15.000000000000002 deg) is the limit."""
+    roll = min(max(roll_deg, -max_tilt_deg), max_tilt_deg)
+    pitch = min(max(pitch_deg, -max_tilt_deg), max_tilt_deg)
+    tilt = math.hypot(roll_deg, pitch_deg)
+    if tilt <= max_tilt_deg * (1.0 + 1e-12):
+        return roll, pitch, (roll, pitch) != (roll_deg, pitch_deg)
+    scale = max_tilt_deg / tilt
+    return roll_deg * scale, pitch_deg * scale, True
+
+
 def acceleration_to_setpoint(
     u: np.ndarray, yaw_deg: float = 0.0, max_tilt_deg: float = MAX_TILT_DEG, g: float = G
 ) -> tuple[float, float, bool]:
     """World-frame desired acceleration -> (roll_deg, pitch_deg, clamped).
 
     The acceleration is rotated into the body frame by the yaw (the paper's remark after eq. 5), then eq. 1
-    is inverted: pitch = u_x / g, roll = -u_y / g. Each angle is clamped to +-max_tilt_deg.
+    is inverted: pitch = u_x / g, roll = -u_y / g. The combined tilt is clamped to max_tilt_deg (`clamp_tilt`).
     """
     c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
     ux_body = c * float(u[0]) + s * float(u[1])
     uy_body = -s * float(u[0]) + c * float(u[1])
-    pitch = math.degrees(ux_body / g)
-    roll = -math.degrees(uy_body / g)
-    clamped_pitch = min(max(pitch, -max_tilt_deg), max_tilt_deg)
-    clamped_roll = min(max(roll, -max_tilt_deg), max_tilt_deg)
-    clamped = clamped_pitch != pitch or clamped_roll != roll
-    return clamped_roll + 0.0, clamped_pitch + 0.0, clamped
+    roll, pitch, clamped = clamp_tilt(-math.degrees(uy_body / g), math.degrees(ux_body / g), max_tilt_deg)
+    return roll + 0.0, pitch + 0.0, clamped
 
 
 def setpoint_to_acceleration(roll_deg: float, pitch_deg: float, yaw_deg: float = 0.0, g: float = G) -> np.ndarray:

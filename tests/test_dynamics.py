@@ -37,7 +37,21 @@ def test_setpoint_follows_eq_1_and_clamps():
     roll, pitch, _ = dynamics.acceleration_to_setpoint(np.array([0.0, dynamics.G * 0.1]))
     assert math.isclose(roll, -math.degrees(0.1))
     roll, pitch, clamped = dynamics.acceleration_to_setpoint(np.array([50.0, -50.0]))
-    assert clamped and pitch == dynamics.MAX_TILT_DEG and roll == dynamics.MAX_TILT_DEG
+    assert clamped and math.hypot(roll, pitch) == pytest.approx(dynamics.MAX_TILT_DEG) and roll == pytest.approx(pitch)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 30.0, -75.0])
+def test_the_combined_tilt_is_clamped_to_the_limit_direction_kept(yaw):
+    # each axis within 15 deg but the drone tilted 17 deg: the braking of a drone estimated at 2.4 m/s
+    a_max = dynamics.max_acceleration()
+    u = np.array([-2.4, 0.9]) * 1.4
+    roll, pitch, clamped = dynamics.acceleration_to_setpoint(u, yaw)
+    assert clamped and math.hypot(roll, pitch) == pytest.approx(dynamics.MAX_TILT_DEG, abs=1e-9)
+    sent = dynamics.setpoint_to_acceleration(roll, pitch, yaw)
+    assert np.allclose(sent, u * a_max / np.hypot(*u))
+    edge = a_max * np.array([math.cos(0.7), math.sin(0.7)])  # the limit itself passes unclamped, to the bit
+    roll, pitch, clamped = dynamics.acceleration_to_setpoint(edge)
+    assert not clamped and (pitch, roll) == (math.degrees(edge[0] / dynamics.G), -math.degrees(edge[1] / dynamics.G))
 
 
 def test_setpoint_message_round_trip_and_garbage():

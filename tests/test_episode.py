@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agent import hunter as hunter_module
-from agent.dynamics import acceleration_to_setpoint
+from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, max_acceleration, setpoint_to_acceleration
 from agent.encircle import EncirclementLaw
 from agent.hunter import Hunter
 from agent.params import Params
@@ -99,6 +99,23 @@ def test_a_planner_the_grid_walls_in_encircles_instead_of_braking_in_place(monke
     roll, pitch, _ = acceleration_to_setpoint(u)
     assert setpoint.mode == "encircle" and (setpoint.roll, setpoint.pitch) == (roll, pitch)
     assert pitch > 5.0  # towards the slot at full tilt, where braking from rest would give none
+
+
+def test_an_agent_whose_speed_estimate_is_beyond_the_envelope_never_sends_more_than_the_attitude_limit():
+    # a mocap pose after an occlusion can make the velocity estimate jump: braking -k v from 2.6 m/s asks for
+    # 3.6 m/s^2, the QP's polygon grows to hold it, and the setpoint is that answer scaled to 15 deg combined
+    target, states = np.array([7.5, 7.5]), np.zeros((1, 6))
+    states[0, 0:4] = (3.0, 3.0, -1.9, -1.8)
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.arange(1), states, np.full(1, 0.2))
+    hunter = Hunter(0)
+    intent = hunter.prepare(world)
+    setpoint = hunter.act(world, intent, ReservationTable()).setpoint
+    u, _ = safe_input(Hunter._encircle(world, intent.forecast, 0), intent.forecast.safety_scene(), 0, {})
+    assert np.hypot(*u) > 1.3 * max_acceleration()  # the case: the layer's answer is beyond the limit
+    assert math.hypot(setpoint.roll, setpoint.pitch) == pytest.approx(MAX_TILT_DEG, abs=1e-9)
+    sent = setpoint_to_acceleration(setpoint.roll, setpoint.pitch)
+    assert np.allclose(sent, u * max_acceleration() / np.hypot(*u))  # its direction kept
 
 
 def test_simultaneity_cost_brings_the_agents_in_together():

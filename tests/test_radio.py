@@ -278,9 +278,18 @@ def test_beyond_the_protocols_bounds_is_refused_and_a_tighter_link_clamps_and_co
     f.bridge.on_setpoint(Setpoint(1, 1, 20.0, -22.0, 100.0, 1.0).pack(), "hunt/agent/1/setpoint", f.t)  # the decoder's +-15 deg, yaw rate 0
     assert f.link[1].setpoint.roll == 0.0 and f.link[1].refused == 1 and f.link[1].clamped == 0
     f.link[1].max_tilt = 3.0  # a link with a tighter limit clamps what reaches it
-    f.bridge.on_setpoint(Setpoint(1, 2, 4.0, -5.0, 0.0, 1.0).pack(), "hunt/agent/1/setpoint", f.t)
-    sp = f.link[1].setpoint
-    assert (sp.roll, sp.pitch) == (3.0, -3.0) and f.link[1].clamped == 1 and f.link[1].refused == 1
+    f.bridge.on_setpoint(Setpoint(1, 2, 3.2, -4.0, 0.0, 1.0).pack(), "hunt/agent/1/setpoint", f.t)
+    sp = f.link[1].setpoint  # the combined tilt, direction kept
+    assert math.hypot(sp.roll, sp.pitch) == pytest.approx(3.0) and sp.roll / sp.pitch == pytest.approx(-0.8)
+    assert f.link[1].clamped == 1 and f.link[1].refused == 1
+
+
+def test_a_tilt_within_each_axis_but_not_combined_reaches_a_turned_drone_at_the_limit():
+    f = Flight(headings={"cf1": 30.0})
+    f.airborne(hold_still)
+    f.run(1.0, agent=lambda t, i, d: Setpoint(i, 0, 12.0, -12.0, 0.0, 1.0))  # 17 deg together
+    assert all(link.clamped >= 9 and link.refused == 0 for link in f.link.values())
+    assert max(d.max_tilt for d in f.drones.values()) == pytest.approx(15.0, abs=1e-6)  # the firmware got 15, never more
 
 
 def test_a_silent_agent_its_drone_brakes_holds_then_lands_where_it_is_unlocked():

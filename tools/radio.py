@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, hold_velocity, max_acceleration, setpoint_to_acceleration
+from agent.dynamics import MAX_TILT_DEG, acceleration_to_setpoint, clamp_tilt, hold_velocity, max_acceleration, setpoint_to_acceleration
 from agent.messages import Setpoint
 from tools.net import DropCounter, Keys, Stopper, incarnation, live_tokens, open_session
 from world.messages import Poses, WorldState
@@ -159,15 +159,16 @@ class DroneLink:
     # --- in -----------------------------------------------------------------------------------------------------
 
     def take(self, sp: Setpoint, now: float) -> bool:
-        """An agent's setpoint: clamped, or refused if absurd; forwarded at once while flying (not while its
-        agent's token is gone: a setpoint still in flight from a dead agent)."""
-        roll, c1 = bounded(sp.roll, self.max_tilt)
-        pitch, c2 = bounded(sp.pitch, self.max_tilt)
-        yaw_rate, c3 = bounded(sp.yaw_rate, MAX_YAW_RATE)
-        if roll is None or pitch is None or yaw_rate is None:
+        """An agent's setpoint: clamped (the combined tilt to the link's limit, direction kept), or refused if
+        absurd; forwarded at once while flying (not while its agent's token is gone: a setpoint still in flight
+        from a dead agent)."""
+        tilt = math.hypot(sp.roll, sp.pitch)
+        yaw_rate, c1 = bounded(sp.yaw_rate, MAX_YAW_RATE)
+        if not tilt <= OUT_OF_RANGE * self.max_tilt or yaw_rate is None:
             self.refuse(f"roll {sp.roll:g}, pitch {sp.pitch:g}, yaw rate {sp.yaw_rate:g}")
             return False
-        self.clamped += c1 or c2 or c3
+        roll, pitch, c2 = clamp_tilt(sp.roll, sp.pitch, self.max_tilt)
+        self.clamped += c1 or c2
         self.setpoint = replace(sp, roll=roll, pitch=pitch, yaw_rate=yaw_rate, height=self.height)
         self.setpoint_at = now
         if self.state == "flying" and not self.agent_gone and sp.mode != "hover":

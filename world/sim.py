@@ -6,8 +6,8 @@ is one copy of it), driven through the same setpoint conversion the radio would 
 the firmware does with the last command it got: it holds it, levels after `WATCHDOG_LEVEL_S` and stops its
 motors after `WATCHDOG_STOP_S` (it falls and is gone), unless it is told to hover: then it is held as the radio
 bridge holds a drone of a silent or dead agent, the firmware's hover (`agent.dynamics.hover_input`) with its
-velocity ramped down from where the hold began (`hold_velocity`). What a drone cannot do is clamped (attitude
-beyond +-MAX_TILT_DEG; any yaw rate: the model holds yaw) and counted in `clamped`.
+velocity ramped down from where the hold began (`hold_velocity`). What a drone cannot do is clamped (a combined
+tilt beyond MAX_TILT_DEG; any yaw rate: the model holds yaw) and counted in `clamped`.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from agent.dynamics import (ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, bounce, hold_velocity, hover_input,
-                            setpoint_to_acceleration, step)
+from agent.dynamics import (ALPHA, DT, MAX_TILT_DEG, WATCHDOG_LEVEL_S, WATCHDOG_STOP_S, bounce, clamp_tilt, hold_velocity,
+                            hover_input, setpoint_to_acceleration, step)
 from agent.messages import Setpoint
 from world.basis import Basis
 from world.messages import WorldState
@@ -91,8 +91,8 @@ class Simulator:
         for i, agent_id in enumerate(self.agent_ids):
             sp = setpoints.get(int(agent_id))
             if sp is not None and self.hunting[i]:
-                roll, pitch = _tilt(sp.roll), _tilt(sp.pitch)
-                if (roll, pitch, sp.yaw_rate) != (sp.roll, sp.pitch, 0.0):
+                roll, pitch, clamped = clamp_tilt(_finite(sp.roll), _finite(sp.pitch))
+                if clamped or (roll, pitch, sp.yaw_rate) != (sp.roll, sp.pitch, 0.0):
                     self.clamped += 1
                 self.inputs[i] = setpoint_to_acceleration(roll, pitch)
                 got[i] = True
@@ -194,9 +194,9 @@ class Simulator:
         self.silent, self.hold_since, self.hold_start = self.silent[keep], self.hold_since[keep], self.hold_start[keep]
 
 
-def _tilt(deg: float) -> float:
-    """An attitude the drone can fly: within +-MAX_TILT_DEG, level for a non-number."""
-    return min(max(deg, -MAX_TILT_DEG), MAX_TILT_DEG) if math.isfinite(deg) else 0.0
+def _finite(deg: float) -> float:
+    """An attitude angle, level for a non-number."""
+    return deg if math.isfinite(deg) else 0.0
 
 
 def target_keep_out(scenario: Scenario) -> float:
