@@ -1,6 +1,7 @@
 """Every tunable number of the agent, in one frozen dataclass. docs/gains.md says why each has its value.
 
-`Params.with_overrides({"k_s": 0})` is how the command line's `--param NAME=VALUE` reaches it.
+`Params.with_overrides({"k_s": 0})` is how the command line's `--param NAME=VALUE` reaches it, through
+`parse_overrides`, the one parser every program and benchmark uses.
 """
 
 from __future__ import annotations
@@ -115,6 +116,27 @@ class Params:
         for group in GROUPS:
             names += [f.name for f in dataclasses.fields(getattr(p, group))]
         return names
+
+
+class ParamError(ValueError):
+    """A bad NAME=VALUE: one line that says what and, for an unknown name, which are known."""
+
+
+def parse_overrides(texts) -> dict[str, str]:
+    """NAME=VALUE texts (the `--param` flags) -> {name: value}, checked against Params; raises ParamError."""
+    overrides = {}
+    for text in texts:
+        name, sep, value = text.partition("=")
+        if not sep or not name.strip():
+            raise ParamError(f"--param: expected NAME=VALUE, got {text!r}")
+        overrides[name.strip()] = value.strip()
+    try:
+        Params().with_overrides(overrides)
+    except KeyError as exc:
+        raise ParamError(f"--param: unknown parameter {exc.args[0]!r}; known: {', '.join(Params.names())}") from None
+    except (TypeError, ValueError) as exc:
+        raise ParamError(f"--param: bad value: {exc}") from None
+    return overrides
 
 
 def _convert(current, value):

@@ -23,7 +23,7 @@ import numpy as np
 
 from agent import planner
 from agent.hunter import Forecast, ForecastCache, Hunter
-from agent.params import Params
+from agent.params import ParamError, Params, parse_overrides
 from agent.process import warm_up
 from coordinator.table import ReservationTable
 from world.generator import generate
@@ -87,7 +87,10 @@ def main() -> None:
     args = ap.parse_args()
     global CLOCK
     CLOCK = time.thread_time if args.clock == "cpu" else time.perf_counter
-    params = Params().with_overrides(dict(a.split("=", 1) for a in args.param))
+    try:
+        params = Params().with_overrides(parse_overrides(args.param))
+    except ParamError as e:
+        ap.error(str(e))
     warm_up(params)  # as an agent process does before it announces itself: kernels loaded, gains cached
     rows = []
     for kind in ("static", "moving"):

@@ -22,7 +22,7 @@ from multiprocessing import get_context
 
 import numpy as np
 
-from agent.params import Params
+from agent.params import ParamError, Params, parse_overrides
 
 HEAD = 3  # layers of the path searched for its first move
 LEAST = 0.3  # m/s^2: an input smaller than this has no direction to flicker
@@ -86,14 +86,11 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--longest", type=int, default=2, help="ticks a reversal may last and still count (default 2)")
     a = p.parse_args()
-    if any("=" not in kv for kv in a.param):
-        p.error("--param takes NAME=VALUE")
     try:
-        overrides = dict(kv.split("=", 1) for kv in a.param)
-        Params().with_overrides(overrides)
+        overrides = parse_overrides(a.param)
         counts = [int(n) for n in a.obstacles.split(",")]
-    except (KeyError, ValueError) as e:
-        p.error(f"bad --param or --obstacles: {e}")
+    except ValueError as e:  # a ParamError is one too
+        p.error(str(e) if isinstance(e, ParamError) else f"--obstacles: {e}")
     if a.episodes < 1 or a.workers < 1 or a.longest < 1 or not set(a.scenario.split(",")) <= {"static", "moving"}:
         p.error("--episodes, --workers and --longest must be at least 1, --scenario static, moving or both")
     cells = [(k, n) for k in a.scenario.split(",") for n in counts]

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from agent.dynamics import ALPHA, DT, discrete_model, max_acceleration
+from agent.params import ParamError, parse_overrides
 
 LOOKBACK = 1.0  # s before the contact the search starts from
 AFTER = 1.0  # s after the contact the agent must still be clear
@@ -201,17 +202,18 @@ def main() -> None:
     p.add_argument("--json", metavar="FILE", help="every event with its verdict")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="as the bench ran")
     args = p.parse_args()
-    if any("=" not in kv for kv in args.param):
-        p.error("--param takes NAME=VALUE")
-    overrides = dict(kv.split("=", 1) for kv in args.param)
     try:
-        from agent.params import Params
-
-        Params().with_overrides(overrides)
-    except (KeyError, TypeError, ValueError) as e:
-        p.error(f"bad --param: {e}")
-    entries = [json.loads(line) for line in open(args.log)]
-    todo = [e for e in entries if e["method"] == "mpc" and e["collision_kinds"]["obstacle"] and e["kind"] == "moving"]
+        overrides = parse_overrides(args.param)
+    except ParamError as e:
+        p.error(str(e))
+    try:
+        with open(args.log) as f:
+            entries = [json.loads(line) for line in f if line.strip()]
+        todo = [e for e in entries if e["method"] == "mpc" and e["collision_kinds"]["obstacle"] and e["kind"] == "moving"]
+    except OSError as e:
+        p.error(f"{args.log}: cannot read: {e.strerror}")
+    except (ValueError, TypeError, KeyError) as e:
+        p.error(f"{args.log}: not a hunt bench --log file ({type(e).__name__}: {e})")
     todo = todo[: args.max_episodes]
     with get_context("spawn").Pool(2) as pool:
         events = [ev for evs in pool.starmap(check_episode, [(e, overrides) for e in todo]) for ev in evs]

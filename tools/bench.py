@@ -98,7 +98,7 @@ def _plot_dir(path: str) -> None:
 
 def plan(args) -> tuple[list[dict], dict]:
     """Validate everything and list the episodes to run; raises BenchError (one line) on bad input."""
-    from agent.params import Params
+    from agent.params import ParamError, parse_overrides
     from world import generator, scenario_file
 
     methods = _choices(args.method, "--method", METHODS)
@@ -106,18 +106,10 @@ def plan(args) -> tuple[list[dict], dict]:
     seed = _int(args.seed, "--seed", 0)
     agents = _int(args.agents, "--agents", 1)
     workers = _int(args.workers, "--workers", 1) if args.workers is not None else (os.cpu_count() or 1)
-    overrides = {}
-    for text in args.param:
-        name, sep, value = text.partition("=")
-        if not sep or not name.strip():
-            raise BenchError(f"--param: expected NAME=VALUE, got {text!r}")
-        overrides[name.strip()] = value.strip()
     try:
-        Params().with_overrides(overrides)
-    except KeyError as exc:
-        raise BenchError(f"--param: unknown parameter {exc.args[0]!r}; known: {', '.join(Params.names())}") from None
-    except (TypeError, ValueError) as exc:
-        raise BenchError(f"--param: bad value: {exc}") from None
+        overrides = parse_overrides(args.param)
+    except ParamError as exc:
+        raise BenchError(str(exc)) from None
     min_gap = generator.DEFAULT_MIN_GAP
     if args.min_gap is not None:
         if args.min_gap.lower() in ("none", "touch"):

@@ -48,7 +48,7 @@ def _param(text: str) -> tuple[str, str]:
 
 def _param_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+        "--param", action="append", default=[], metavar="NAME=VALUE",
         help="override an agent parameter (see docs/gains.md), e.g. k_s=0; repeatable",
     )
 
@@ -244,15 +244,12 @@ def load_scenario(args):
 
 
 def params_from(args):
-    from agent.params import Params
+    from agent.params import ParamError, Params, parse_overrides
 
-    overrides = dict(args.param)
     try:
-        return Params().with_overrides(overrides)
-    except KeyError as exc:
-        raise ScenarioError(f"--param: unknown parameter {exc.args[0]!r}; known: {', '.join(Params.names())}") from None
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"--param: bad value: {exc}") from None
+        return Params().with_overrides(parse_overrides(args.param))
+    except ParamError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def cmd_process(args) -> int:
@@ -346,7 +343,7 @@ def cmd_distributed(args) -> int:
             return EXIT_USAGE
     scenario = load_scenario(args)
     params = params_from(args)
-    params_argv = [x for name, value in args.param for x in ("--param", f"{name}={value}")]
+    params_argv = [x for text in args.param for x in ("--param", text)]
     warm_kernels(params)  # here once, not in every agent at the same time on a fresh install
     if args.rehearsal:
         return cmd_rehearsal(args, scenario, params, params_argv, schedule)
