@@ -40,6 +40,16 @@ from agent.tracking import hold_at_first_reversal, horizon_input, spline_referen
 from coordinator.table import derived_claims
 from world.messages import WorldState
 
+GIVE_WAY_SPEED = 0.05  # m/s: at rest, for the give-way rule (`Hunter._give_way`)
+GIVE_WAY_PUSH = 0.5  # m/s^2: a nominal input this large, ...
+GIVE_WAY_LEFT = 0.1  # ... of which the safety layer leaves less than this share, holds the agent back
+GIVE_WAY_TICKS = 10  # ticks held back in a row before it backs off
+GIVE_WAY_GAP = 0.1  # m: surface gap to the better-ranked agent it backs off from
+GIVE_WAY_ROOM = 0.3  # m: surface gap at which it stops backing off
+GIVE_WAY_S = 2.0  # s: the longest it backs off
+GIVE_WAY_TILT = 0.5  # share of the attitude limit it backs off with
+GIVE_WAY_OFF_RING = 0.75  # m: the agent it backs off from this far from the ring radius (world/basis.py's band)
+
 
 @dataclass
 class Forecast:
@@ -311,6 +321,8 @@ class Hunter:
         self._planning = False  # planned last tick: leaving the planner needs a clear exit_window
         self._held: tuple | None = None  # (tick, cells, velocity) of the plan flown until the next planning tick
         self._avoiding: dict[int, tuple] = {}  # how the safety layer avoids each moving obstacle in its way
+        self._blocked = 0  # ticks in a row the safety layer held it at rest against its nominal input
+        self._giving_way: tuple[int, int] | None = None  # (agent id it backs off from, tick it stops)
 
     def assignment(self, world: WorldState) -> np.ndarray:
         """Desired angle of every agent row, by the Hungarian algorithm on the positions at the tick the current
@@ -380,8 +392,16 @@ class Hunter:
         if intent.u_beta is not None:
             u = limit_one(u + intent.u_beta, state, p.drone)
             mode = "beta"
+        giving_way = p.give_way and p.safety_layer and intent.forecast is not None and intent.mode == "plan"
         if p.safety_layer and intent.forecast is not None:
-            u, _ = safe_input(u, intent.forecast.safety_scene(), intent.row, self._avoiding)
+            nominal = self._give_way(world, intent.row, u) if giving_way else u
+            u, _ = safe_input(nominal, intent.forecast.safety_scene(), intent.row, self._avoiding)
+            push, left = float(np.hypot(*nominal)), float(np.hypot(*u))
+            at_rest = float(np.hypot(*world.agent_states[intent.row, 2:4])) < GIVE_WAY_SPEED
+            held = giving_way and at_rest and push > GIVE_WAY_PUSH and left < GIVE_WAY_LEFT * push
+            self._blocked = self._blocked + 1 if held else 0
+        if not giving_way:  # a planner's rule: out of the planner the count starts again
+            self._blocked, self._giving_way = 0, None
         roll, pitch, _ = acceleration_to_setpoint(u, 0.0, p.max_tilt_deg)
         setpoint = Setpoint(self.agent_id, int(world.tick), roll, pitch, 0.0, p.height, mode)
         fc = intent.forecast
@@ -389,6 +409,34 @@ class Hunter:
             path = fc.predicted(p.layers)[:, intent.row]
         return Action(setpoint, float(fc.phi_d[intent.row]) if fc is not None else 0.0,
                       np.zeros((0, 2)) if path is None else path)
+
+    def _give_way(self, world: WorldState, row: int, u: np.ndarray) -> np.ndarray:
+        """A planner's nominal input, or a push away from the agent it gives way to. Two planners pressed together
+        at the safety gap, each pushing the other's way (in a neck, static-50 29191), are both held at rest by
+        the safety layer for good: after GIVE_WAY_TICKS of that, the worse-ranked (larger id) backs off from
+        a stopped better-ranked neighbour within GIVE_WAY_GAP until GIVE_WAY_ROOM is between them, or for
+        GIVE_WAY_S. Not from an agent at the ring: there agents stand pressed together on their way to their
+        slots until the world takes the assignment again (world/basis.py; 20 agents lost 6 of 80 episodes to
+        backing off there). From the world state alone, so every agent and every clock decide alike; the safety layer
+        still has the last word."""
+        states, p = world.agent_states, self.params
+        if self._giving_way is None and self._blocked >= GIVE_WAY_TICKS:
+            gaps = np.hypot(*(states[:, 0:2] - states[row, 0:2]).T) - world.agent_radii - world.agent_radii[row]
+            stopped = np.hypot(*states[:, 2:4].T) < GIVE_WAY_SPEED
+            off_ring = np.abs(np.hypot(*(states[:, 0:2] - world.target_position).T) - world.ring.radius) > GIVE_WAY_OFF_RING
+            near = np.flatnonzero((world.agent_ids < self.agent_id) & stopped & off_ring & (gaps < GIVE_WAY_GAP))
+            if len(near):
+                k = near[np.argmin(gaps[near])]
+                self._giving_way = (int(world.agent_ids[k]), int(world.tick) + round(GIVE_WAY_S / p.dt))
+        if self._giving_way is None:
+            return u
+        other, until = self._giving_way
+        k = np.flatnonzero(world.agent_ids == other)
+        away = states[row, 0:2] - states[k[0], 0:2] if len(k) else None
+        if away is None or world.tick >= until or np.hypot(*away) - world.agent_radii[[row, k[0]]].sum() >= GIVE_WAY_ROOM:
+            self._giving_way, self._blocked = None, 0  # it left, time is up, or there is room
+            return u
+        return GIVE_WAY_TILT * p.a_max * away / max(np.hypot(*away), 1e-9)
 
     @staticmethod
     def _encircle(world: WorldState, fc: Forecast, row: int) -> np.ndarray:

@@ -51,6 +51,48 @@ def test_planners_queued_behind_an_agent_the_simultaneity_term_holds_go_round_it
     assert not run("static", 50, 28236, hold_planners=False)["captured"]
 
 
+def test_two_planners_pressed_together_in_a_neck_the_worse_ranked_gives_way():
+    # static-50 seed 29191: agents 2 and 4 meet at the 0.05 m gap above a 0.56 m neck, each pushing south at
+    # full tilt; the safety layer holds both at rest (the leader can slide towards the neck only by closing
+    # on the follower, the follower cannot back off that way without closing on an obstacle), for good.
+    # Agent 4 now backs off from agent 2 after 1 s of it, and agent 2 goes through
+    s = run("static", 50, 29191)
+    assert s["captured"] and s["collisions"] == 0 and s["min_agent_clearance"] >= 0.049, s
+    assert not run("static", 50, 29191, give_way=False)["captured"]
+
+
+def _pressed(speed_of_0=0.0, target=(10.0, 10.0)):
+    """Agents 0 and 1 side by side at the 0.05 m gap, both at rest (agent 0's speed given), the target far."""
+    states = np.zeros((2, 6))
+    states[0, 0:4] = (5.0, 5.0, speed_of_0, 0.0)
+    states[1, 0:2] = (5.45, 5.0)
+    return WorldState(7, 0.7, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), np.array(target), np.zeros(2),
+                      np.zeros(2), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.arange(2), states, np.full(2, 0.2))
+
+
+def test_give_way_the_larger_id_backs_off_a_stopped_neighbour_until_there_is_room():
+    import agent.hunter as hunter_module
+
+    world, push = _pressed(), np.array([-2.0, 0.0])  # agent 1 pushes into agent 0
+    follower, leader = Hunter(1), Hunter(0)
+    follower._blocked = leader._blocked = hunter_module.GIVE_WAY_TICKS
+    assert np.array_equal(leader._give_way(world, 0, -push), -push)  # the better-ranked one never gives way
+    away = follower._give_way(world, 1, push)
+    assert away[0] > 0 and abs(away[1]) < 1e-12 and np.hypot(*away) == pytest.approx(0.5 * Params().a_max)
+    assert follower._giving_way == (0, 7 + 20)
+    world.agent_states[1, 0] = 5.45 + hunter_module.GIVE_WAY_ROOM  # room enough: its own input again
+    assert np.array_equal(follower._give_way(world, 1, push), push) and follower._giving_way is None
+    held_only_briefly = Hunter(1)
+    held_only_briefly._blocked = hunter_module.GIVE_WAY_TICKS - 1
+    assert np.array_equal(held_only_briefly._give_way(_pressed(), 1, push), push)
+    moving = Hunter(1)
+    moving._blocked = hunter_module.GIVE_WAY_TICKS
+    assert np.array_equal(moving._give_way(_pressed(speed_of_0=0.2), 1, push), push)  # a leader under way: no
+    at_ring = Hunter(1)  # pressed together at the ring the world takes the assignment again: no
+    at_ring._blocked = hunter_module.GIVE_WAY_TICKS
+    assert np.array_equal(at_ring._give_way(_pressed(target=(5.2, 6.0)), 1, push), push)
+
+
 def test_the_planners_book_around_an_encircling_path_predicted_with_the_planners_held():
     # agent 0 where the radial errors of two far agents hold it (3 m off the ring each); the joint law has
     # all three come in, agent 0 too; held, the two stay out, and agent 0's path stays where it is
