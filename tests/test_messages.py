@@ -247,6 +247,8 @@ def test_the_simulator_clamps_what_a_drone_cannot_fly():
     assert clamped == 1 and np.array_equal(limit, spinning)  # yaw is held: the attitude acts as with yaw rate 0
     level, clamped = pushed(Setpoint(0, 0, math.nan, math.nan, 0.0, 1.0))
     assert clamped == 1 and np.allclose(level, pushed(Setpoint(0, 0, 0.0, 0.0, 0.0, 1.0))[0])
+    corner, clamped = pushed(Setpoint(0, 0, 12.0, -12.0, 0.0, 1.0))  # each axis within, 17 deg together
+    assert clamped == 1 and np.hypot(*corner) == pytest.approx(np.hypot(*limit)) and corner[0] == pytest.approx(corner[1])
 
 
 # --- who is who ------------------------------------------------------------------------------------------------
