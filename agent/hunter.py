@@ -392,15 +392,17 @@ class Hunter:
         if intent.u_beta is not None:
             u = limit_one(u + intent.u_beta, state, p.drone)
             mode = "beta"
-        giving_way = p.give_way and p.safety_layer and intent.forecast is not None and intent.mode == "plan"
         if p.safety_layer and intent.forecast is not None:
+            giving_way = p.give_way and intent.mode == "plan"  # a planner's rule
             nominal = self._give_way(world, intent.row, u) if giving_way else u
             u, _ = safe_input(nominal, intent.forecast.safety_scene(), intent.row, self._avoiding)
-            push, left = float(np.hypot(*nominal)), float(np.hypot(*u))
-            at_rest = float(np.hypot(*world.agent_states[intent.row, 2:4])) < GIVE_WAY_SPEED
-            held = giving_way and at_rest and push > GIVE_WAY_PUSH and left < GIVE_WAY_LEFT * push
-            self._blocked = self._blocked + 1 if held else 0
-        if not giving_way:  # a planner's rule: out of the planner the count starts again
+            push = float(np.hypot(*nominal))
+            pressed = (giving_way and float(np.hypot(*world.agent_states[intent.row, 2:4])) < GIVE_WAY_SPEED
+                       and push > GIVE_WAY_PUSH and float(np.hypot(*u)) < GIVE_WAY_LEFT * push)
+            self._blocked = self._blocked + 1 if pressed else 0
+            if not giving_way:
+                self._giving_way = None
+        else:
             self._blocked, self._giving_way = 0, None
         roll, pitch, _ = acceleration_to_setpoint(u, 0.0, p.max_tilt_deg)
         setpoint = Setpoint(self.agent_id, int(world.tick), roll, pitch, 0.0, p.height, mode)
