@@ -646,12 +646,33 @@ def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray]:
 def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray, arena: tuple[float, float],
                       own: float) -> float:
     """The least clearance (m) beyond what is needed of a trajectory `points` (S, 2) to `centers` (S, T, 2) and
-    the walls: negative where it comes closer than `safety_gap`."""
-    d = points[:, None, :] - centers
-    gap = np.hypot(d[..., 0], d[..., 1]) - need
-    w, h = arena
-    walls = np.stack([points[:, 0], w - points[:, 0], points[:, 1], h - points[:, 1]], axis=-1) - own
-    return float(min(gap.min(initial=np.inf), walls.min()))
+    the walls: negative where it comes closer than `safety_gap`. A kernel (an evasion computes it once a
+    linearisation), with the bits of the numpy formula in tests/numpy_reference.py."""
+    return _trajectory_margin(floats(points), floats(centers), floats(need), float(arena[0]), float(arena[1]), float(own))
+
+
+@jit
+def _trajectory_margin(points, centers, need, width, height, own):
+    gap = np.inf  # numpy's min: NaN wins
+    for s in range(centers.shape[0]):
+        for t in range(centers.shape[1]):
+            g = math.hypot(points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]) - need[t]
+            if g < gap or math.isnan(g):
+                gap = g
+                if math.isnan(g):
+                    break
+        if math.isnan(gap):
+            break
+    walls = np.inf
+    for s in range(points.shape[0]):
+        for w in (points[s, 0] - own, (width - points[s, 0]) - own, points[s, 1] - own, (height - points[s, 1]) - own):
+            if w < walls or math.isnan(w):
+                walls = w
+                if math.isnan(w):
+                    break
+        if math.isnan(walls):
+            break
+    return walls if walls < gap else gap  # Python's min(gap, walls)
 
 
 def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarray,

@@ -648,3 +648,11 @@ def evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_n
     except ValueError:
         return None
     return x[: 2 * k_seg].reshape(k_seg, 2)
+
+
+def trajectory_margin(points, centers, need, arena, own):  # main at 6825b3b: numpy
+    d = points[:, None, :] - centers
+    gap = np.hypot(d[..., 0], d[..., 1]) - need
+    w, h = arena
+    walls = np.stack([points[:, 0], w - points[:, 0], points[:, 1], h - points[:, 1]], axis=-1) - own
+    return float(min(gap.min(initial=np.inf), walls.min()))

@@ -270,6 +270,28 @@ def test_the_evasion_plans_equal_the_reference_to_the_bit(monkeypatch):
     assert sum(np.isfinite(seen)) > 100
 
 
+def test_the_trajectory_margin_equals_the_reference_to_the_bit():
+    """The least clearance of a trajectory to what it keeps clear of and to the walls (each linearisation of
+    the evasion plan asks it): random trajectories inside and beyond the arena, nothing to keep clear of, and
+    a NaN anywhere (numpy's min lets it win, Python's min(gap, walls) only from the left)."""
+    rng = np.random.default_rng(12)
+    walls_won = 0
+    for trial in range(600):
+        s_n, t_n = int(rng.integers(1, 31)), int(rng.integers(0, 60))
+        points = rng.uniform(-1, 16, (s_n, 2))
+        centers, need = rng.uniform(0, 15, (s_n, t_n, 2)), rng.uniform(0.2, 1.3, t_n)
+        if trial % 50 == 7 and t_n:
+            centers[rng.integers(s_n), rng.integers(t_n), 0] = np.nan
+        if trial % 50 == 21:
+            points[rng.integers(s_n), 1] = np.nan
+        arena, own = (15.0, float(rng.uniform(10, 15))), float(rng.uniform(0.2, 0.3))
+        got = safety.trajectory_margin(points, centers, need, arena, own)
+        want = ref.trajectory_margin(points, centers, need, arena, own)
+        assert got == want or (np.isnan(got) and np.isnan(want))
+        walls_won += t_n > 0 and got == ref.trajectory_margin(points, centers[:, :0], need[:0], arena, own)
+    assert walls_won > 50
+
+
 def test_the_beta_term_and_the_look_ahead_equal_the_reference_to_the_bit():
     """The virtual agents, their ranges and the beta input of eq. 30, with and without the closing speed's
     stopping distance; and Forecast.interacts' test of a predicted path against obstacles, walls and agents."""
