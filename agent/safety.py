@@ -694,11 +694,13 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     best, best_margin = None, -np.inf
     kept = EVASION_TARGET - 1e-6  # a margin this large needs no more rounds
 
+    step = _evasion_stepper(free, v_free, m, mv, centers, need, own, scene.arena, hard, u_nominal, d.a_max)
+
     def refine(plan, rounds):
         nonlocal best, best_margin
         last, last_margin = None, -np.inf
         for _ in range(rounds):
-            plan = _evasion_step(plan, free, v_free, m, mv, centers, need, own, scene.arena, hard, u_nominal, d.a_max)
+            plan = step(plan)
             if plan is None:
                 break
             margin = trajectory_margin(free + m @ plan, centers, need, scene.arena, own)
@@ -719,32 +721,38 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     return best, best_margin
 
 
-def _evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):
-    """One linearisation of `evasion`: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2)
-    and a shortfall s >= 0, every sample of the trajectory within EVASION_REACH of something kept behind the
-    tangent half-plane at it, EVASION_TARGET - s beyond its clearance; every input within the attitude limit,
-    every segment's end within SPEED_CAP; the first input meeting every hard row. None if the solver refuses.
-    The rows are built by a kernel (`_evasion_rows`), the products numpy would give to BLAS taken here."""
-    k_seg = len(plan)
+def _evasion_stepper(free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max, k_seg=EVASION_SEGMENTS):
+    """One linearisation of `evasion`, as a function of the plan (k_seg inputs) it linearises at, for one state:
+    min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2) and a shortfall s >= 0, every
+    sample of the trajectory within EVASION_REACH of something kept behind the tangent half-plane at it,
+    EVASION_TARGET - s beyond its clearance; every input within the attitude limit, every segment's end within
+    SPEED_CAP; the first input meeting every hard row; None if the solver refuses. What no linearisation
+    changes is made once. The rows are built by a kernel (`_evasion_rows`), the products numpy would give to
+    BLAS taken here."""
     normals, inner = input_polygon()
     ends = [min((k + 1) * EVASION_HOLD, len(m)) - 1 for k in range(k_seg)]
     speed_dots = np.stack([normals @ v_free[end] for end in ends])  # as numpy's @ sums them (gemv)
-    a, b = _evasion_rows(floats(free + m @ plan), floats(free), floats(m), floats(mv[ends]), speed_dots,
-                         floats(centers), floats(need), float(own), float(arena[0]), float(arena[1]),
-                         floats(hard.a).reshape(-1, 2), floats(hard.b), normals, inner, float(a_max))
-    g, a0 = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0]), np.zeros(2 * k_seg + 1)  # quadprog writes in g
+    fixed = (floats(free), floats(m), floats(mv[ends]), speed_dots, floats(centers), floats(need), float(own),
+             float(arena[0]), float(arena[1]), floats(hard.a).reshape(-1, 2), floats(hard.b), normals, inner, float(a_max))
+    g, a0 = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0]), np.zeros(2 * k_seg + 1)
     a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
-    try:
-        x = quadprog.solve_qp(g, a0, a.T, b, 0)[0]
-    except ValueError:
-        return None
-    return x[: 2 * k_seg].reshape(k_seg, 2)
+
+    def step(plan):
+        if len(plan) != k_seg:
+            raise ValueError(f"an evasion plan of {len(plan)} inputs, expected {k_seg}")
+        a, b = _evasion_rows(floats(free + m @ plan), *fixed)
+        try:
+            x = quadprog.solve_qp(g.copy(), a0.copy(), a.T, b, 0)[0]  # quadprog writes in g
+        except ValueError:
+            return None
+        return x[: 2 * k_seg].reshape(k_seg, 2)
+    return step
 
 
 @jit
 def _evasion_rows(traj, free, m, mv_ends, speed_dots, centers, need, own, width, height, hard_a, hard_b, normals,
                   inner, a_max):
-    """The rows (R, 2K + 1) and right-hand sides of `_evasion_step`'s constraints a . x >= b, in the order the
+    """The rows (R, 2K + 1) and right-hand sides of an evasion linearisation's constraints a . x >= b, in the order the
     numpy transcription stacked them (tests/numpy_reference.py): the tangent half-planes of every (sample,
     thing) pair within reach, the walls, per segment the attitude polygon and the speed polygon at its end, the
     hard rows, the shortfall's sign."""

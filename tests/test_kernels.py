@@ -247,21 +247,28 @@ def test_the_evasion_plans_equal_the_reference_to_the_bit(monkeypatch):
     from the QP's answer and all the full-tilt starts, for every agent of crowded random scenes."""
     rng = np.random.default_rng(11)
     p, steps, seen = Params(), [], []
-    kernel = safety._evasion_step
+    stepper = safety._evasion_stepper
 
     def counted(*args):
-        out = kernel(*args)
-        steps.append(out is not None)
-        return out
+        step = stepper(*args)
+
+        def counted_step(plan):
+            out = step(plan)
+            steps.append(out is not None)
+            return out
+        return counted_step
+
+    def reference(*args):
+        return lambda plan: ref.evasion_step(plan, *args)
     for scene in random_scenes(rng, 60):
         for row in range(len(scene.radii)):
             hard = safety.hard_constraints(scene, row)
             u = rng.normal(size=2) * 2
             starts = safety.tilt_guesses(8, p.a_max)
             with monkeypatch.context() as patch:
-                patch.setattr(safety, "_evasion_step", counted)
+                patch.setattr(safety, "_evasion_stepper", counted)
                 fast = safety.evasion(scene, row, hard, u, [np.tile(u, (safety.EVASION_SEGMENTS, 1))], starts)
-                patch.setattr(safety, "_evasion_step", ref.evasion_step)
+                patch.setattr(safety, "_evasion_stepper", reference)
                 slow = safety.evasion(scene, row, hard, u, [np.tile(u, (safety.EVASION_SEGMENTS, 1))], starts)
             assert fast[1] == slow[1] or (np.isnan(fast[1]) and np.isnan(slow[1]))
             assert (fast[0] is None) == (slow[0] is None) and (fast[0] is None or same(fast[0], slow[0]))
