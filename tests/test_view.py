@@ -95,7 +95,9 @@ def test_reference_client_sees_every_channel_and_a_scene_per_world_state(node_to
 
 
 def test_a_viewer_coming_and_going_mid_hunt_changes_nothing(node_tools):
-    flags = ["--obstacles", "10", "--seed", "0"]
+    # 5 s held after the capture: the second viewer starts after the first has left, and on a fast machine
+    # the lockstep hunt alone (87 ticks) could end before it has seen 20 ticks
+    flags = ["--obstacles", "10", "--seed", "0", "--hold", "5"]
     code, ref, err = hunt("sim", "--inprocess", "--json", *flags)
     assert code == 0, err
     tag, port = prefix(), free_port()
