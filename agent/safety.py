@@ -653,26 +653,21 @@ def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray,
 
 @jit
 def _trajectory_margin(points, centers, need, width, height, own):
-    gap = np.inf  # numpy's min: NaN wins
+    gap = np.inf
     for s in range(centers.shape[0]):
         for t in range(centers.shape[1]):
-            g = math.hypot(points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]) - need[t]
-            if g < gap or math.isnan(g):
-                gap = g
-                if math.isnan(g):
-                    break
-        if math.isnan(gap):
-            break
+            gap = _least(gap, math.hypot(points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]) - need[t])
     walls = np.inf
     for s in range(points.shape[0]):
         for w in (points[s, 0] - own, (width - points[s, 0]) - own, points[s, 1] - own, (height - points[s, 1]) - own):
-            if w < walls or math.isnan(w):
-                walls = w
-                if math.isnan(w):
-                    break
-        if math.isnan(walls):
-            break
+            walls = _least(walls, w)
     return walls if walls < gap else gap  # Python's min(gap, walls)
+
+
+@inline
+def _least(least, value):
+    """One step of numpy's min: a NaN wins and stays."""
+    return value if value < least or math.isnan(value) else least
 
 
 def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarray,
