@@ -101,7 +101,7 @@ def test_a_viewer_coming_and_going_mid_hunt_changes_nothing(node_tools):
     code, ref, err = hunt("sim", "--inprocess", "--json", *flags)
     assert code == 0, err
     tag, port = prefix(), free_port()
-    sim = subprocess.Popen(HUNT + ["sim", "--json", "--lockstep", "--prefix", tag, *flags, "--foxglove", f"127.0.0.1:{port}"],
+    sim = subprocess.Popen(HUNT + ["sim", "--json", "--verbose", "--lockstep", "--prefix", tag, *flags, "--foxglove", f"127.0.0.1:{port}"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     first = connect(node_tools, port, "--close-after", "20", "--timeout", "120")  # connects at the start, leaves at tick ~20
     out1, _ = first.communicate(timeout=150)
@@ -110,8 +110,8 @@ def test_a_viewer_coming_and_going_mid_hunt_changes_nothing(node_tools):
     sim_out, sim_err = sim.communicate(timeout=300)
     assert sim.returncode == 0, sim_err[-2000:]
     got = json.loads(sim_out.strip().splitlines()[-1])
-    for key in SAME:
-        assert got[key] == ref[key], key
+    for key in SAME:  # on a difference, the swarm's log says what happened (a peer refused, an agent left...)
+        assert got[key] == ref[key], (key, sim_err[-4000:])
     ticks = [[m["tick"] for m in lines(o) if m.get("m") == f"{tag}/world/state"] for o in (out1, out2)]
     assert len(ticks[0]) == 20 and len(ticks[1]) == 20, err2
     assert ticks[1][0] > ticks[0][-1] and ticks[1][-1] < round(got["sim_time"] / 0.1) - 1  # really mid-hunt
