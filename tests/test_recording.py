@@ -24,12 +24,14 @@ def recorded(tmp_path_factory):
     """One lockstep episode recorded by `hunt sim --record`."""
     path = tmp_path_factory.mktemp("rec") / "hunt.mcap"
     tag = prefix()
-    p = subprocess.run(HUNT + ["sim", "--lockstep", "--json", "--prefix", tag, "--obstacles", "10", "--seed", "0",
+    p = subprocess.run(HUNT + ["sim", "--lockstep", "--json", "--verbose", "--prefix", tag, "--obstacles", "10", "--seed", "0",
                                "--param", f"plan_every={EVERY}", "--record", str(path)],
                        capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-2000:]
     assert leftovers(tag) == []
-    return str(path), tag, json.loads(p.stdout.strip().splitlines()[-1])
+    summary = json.loads(p.stdout.strip().splitlines()[-1])
+    summary["_log"] = p.stderr[-4000:]  # the swarm's verbose log, for a failure to show
+    return str(path), tag, summary
 
 
 def test_every_world_state_and_setpoint_is_in_the_file(recorded):
@@ -84,7 +86,7 @@ def test_the_coordinators_decisions_are_in_the_file_every_turn_and_grant_with_ro
     msgs = list(recording.read_messages(path))
     records = [RoundRecord.from_dict(m.message) for m in msgs if m.topic == f"{tag}/coordinator/round"]
     ticks = round(summary["sim_time"] / 0.1)
-    assert [r.round for r in records] == list(range(ticks)) and all(r.complete for r in records)
+    assert [r.round for r in records] == list(range(ticks)) and all(r.complete for r in records), summary["_log"]
     assert {r.episode for r in records} == {summary["episode"]}
     for r in records:
         assert sorted(d.agent_id for d in r.decisions if d.op == "done") == list(r.members) == list(range(5))
