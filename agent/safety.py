@@ -716,14 +716,15 @@ def evasion(scene: SafetyScene, row: int, hard: Constraints, u_nominal: np.ndarr
     return best, best_margin
 
 
-def _evasion_stepper(free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max, k_seg=EVASION_SEGMENTS):
-    """One linearisation of `evasion`, as a function of the plan (k_seg inputs) it linearises at, for one state:
-    min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2) and a shortfall s >= 0, every
+def _evasion_stepper(free, v_free, m, mv, centers, need, own, arena, hard, u_nominal, a_max):
+    """One linearisation of `evasion`, as a function of the plan it linearises at (one input per column of m),
+    for one state: min |U - u_nominal|^2 EVASION_WEIGHT + s^2 over the plan's inputs U (K, 2) and a shortfall s >= 0, every
     sample of the trajectory within EVASION_REACH of something kept behind the tangent half-plane at it,
     EVASION_TARGET - s beyond its clearance; every input within the attitude limit, every segment's end within
     SPEED_CAP; the first input meeting every hard row; None if the solver refuses. What no linearisation
     changes is made once. The rows are built by a kernel (`_evasion_rows`), the products numpy would give to
     BLAS taken here."""
+    k_seg = m.shape[1]
     normals, inner = input_polygon()
     ends = [min((k + 1) * EVASION_HOLD, len(m)) - 1 for k in range(k_seg)]
     speed_dots = np.stack([normals @ v_free[end] for end in ends])  # as numpy's @ sums them (gemv)
@@ -733,8 +734,6 @@ def _evasion_stepper(free, v_free, m, mv, centers, need, own, arena, hard, u_nom
     a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
 
     def step(plan):
-        if len(plan) != k_seg:
-            raise ValueError(f"an evasion plan of {len(plan)} inputs, expected {k_seg}")
         a, b = _evasion_rows(floats(free + m @ plan), *fixed)
         try:
             x = quadprog.solve_qp(g.copy(), a0.copy(), a.T, b, 0)[0]  # quadprog writes in g
