@@ -45,6 +45,7 @@ from world.wire import AGENT_IDS, WAIT, MessageError, Waiting
 log = logging.getLogger("hunt")
 SLOW_TURN = 0.05  # s: a planner's turn that took longer than this is a sign of a slow link or coordinator
 PLANNING_BACKOFF = 1.0  # s of encircling (beta + the safety layer) after a failed or slow turn
+UNROUTED_PAUSE = 0.01  # s between a lockstep agent's tries of a query that reached no queryable
 COORDINATOR_WAIT = 30.0  # s a lockstep agent waits to see the coordinator before it announces itself
 CODE = ("agent/*.py", "coordinator/table.py")  # the code whose copy every agent must share (derived claims)
 
@@ -98,23 +99,37 @@ class RemoteTable:
     def _ask(self, key: str, op: ClaimOp) -> Grant | None:
         if self.failed:
             return None
+        started = time.monotonic()
+        deadline = started + self.timeout
+        replies = 0
         try:
-            for reply in self.session.get(key, payload=op.pack(), timeout=self.timeout):
-                if reply.ok is None:
-                    continue
-                try:
-                    grant = Grant.unpack(reply.ok.payload.to_bytes())
-                except MessageError as exc:
-                    self.drops.drop(key, f"answer: {exc}")
-                    continue
-                if (grant.episode, grant.round) != (self.episode, self.round) or grant.coordinator != self.coordinator:
-                    self.drops.drop(key, f"an answer from coordinator {grant.coordinator} for round {grant.round}")
-                    continue
-                return grant
+            while True:
+                for reply in self.session.get(key, payload=op.pack(), timeout=max(deadline - time.monotonic(), 1e-3)):
+                    replies += 1
+                    if reply.ok is None:
+                        continue
+                    try:
+                        grant = Grant.unpack(reply.ok.payload.to_bytes())
+                    except MessageError as exc:
+                        self.drops.drop(key, f"answer: {exc}")
+                        continue
+                    if (grant.episode, grant.round) != (self.episode, self.round) or grant.coordinator != self.coordinator:
+                        self.drops.drop(key, f"an answer from coordinator {grant.coordinator} for round {grant.round}")
+                        continue
+                    return grant
+                # No reply at all: the query reached no queryable. Lockstep asks again while the coordinator's
+                # token is alive (its queryable may not be routed to us yet): a turn it skips, it plans never.
+                if replies or not self.confirm_claims or self.coordinator is None or time.monotonic() + UNROUTED_PAUSE >= deadline:
+                    break
+                time.sleep(UNROUTED_PAUSE)
         except zenoh.ZError as exc:
             log.warning("coordinator query failed: %s", exc)
         self.failed = True
-        log.warning("round %d: no answer from the coordinator in %.0f ms; not planning", self.round, 1e3 * self.timeout)
+        if replies:
+            log.warning("round %d: no valid answer from the coordinator; not planning", self.round)
+        else:
+            log.warning("round %d: no answer from the coordinator in %.0f ms; not planning", self.round,
+                        1e3 * (time.monotonic() - started))
         return None
 
     def turn(self, round_id: int, agent_id: int, priority: tuple) -> Turn | None:

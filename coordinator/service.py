@@ -55,14 +55,19 @@ class Coordinator(Shell):
         self._agents_seen: set[int] = set()  # every agent whose token ever came: one listed but unseen is on its way
         put = lambda kind: lambda item: self.events.put((kind, item))
         liveliness = session.liveliness()
-        # listening before the token appears (the agents say their hellos when they see it); answering only
-        # once no other coordinator is found
+        # listening and answering before anyone can see the token (the agents say their hellos and ask for
+        # turns when they see it); the answers begin once no other coordinator is found (`serve`)
+        self._round_pub = session.declare_publisher(keys.coordinator_round)
         self._entities = [
             liveliness.declare_subscriber(keys.alive_coordinators, put("alive"), history=True),
             liveliness.declare_subscriber(keys.alive_agents, put("alive"), history=True),
             liveliness.declare_subscriber(keys.alive_worlds, put("alive"), history=True),
             session.declare_subscriber(keys.world_state, put("world")),
             session.declare_subscriber(keys.hellos, put("hello")),
+            self._round_pub,
+            session.declare_subscriber(keys.claims_ops, put("put")),
+            session.declare_queryable(keys.turns, put("query")),
+            session.declare_queryable(keys.claims, put("query")),
             liveliness.declare_token(keys.alive_coordinator(self.me)),
         ]
         try:
@@ -71,14 +76,8 @@ class Coordinator(Shell):
                 raise Duplicate(f"a coordinator is already running (incarnation {min(others)}); this one does not start")
         except BaseException:
             self.close()
+            self.events = queue.Queue()  # the queries that came meanwhile are dropped: they end unanswered now
             raise
-        self._round_pub = session.declare_publisher(keys.coordinator_round)
-        self._entities += [
-            self._round_pub,
-            session.declare_subscriber(keys.claims_ops, put("put")),
-            session.declare_queryable(keys.turns, put("query")),
-            session.declare_queryable(keys.claims, put("query")),
-        ]
 
     def _tokens(self, key: str) -> list[int]:
         return [t[2] for t in map(self.keys.token, live_tokens(self.session, key)) if t is not None]

@@ -238,6 +238,67 @@ def test_an_op_speaks_only_for_its_own_key_and_incarnation(net):
         rig.close()
 
 
+def test_a_coordinator_answers_as_soon_as_its_token_is_seen(net):
+    """The agents ask for turns once they see the coordinator's token; it used to appear before the queryables,
+    0.3 s early (the duplicate check in between), so a lockstep agent's first turns reached nothing and it did
+    not plan them: lockstep then differed from in-process, and the rounds were missing from the recording."""
+    from coordinator.service import Coordinator
+
+    keys, watcher, stop = Keys(prefix()), net(), Stop()
+    seen = threading.Event()
+    sub = watcher.liveliness().declare_subscriber(keys.alive_coordinators, lambda smp: seen.set())
+    served: list = []
+
+    def serve():
+        served.append(Coordinator(net(), keys, lockstep=True, silent_after=0.04, turn_timeout=0.04, lease=30.0))
+        served[0].serve(stop)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        assert seen.wait(10)
+        replies = list(watcher.get(keys.turn(0), payload=b"not a claim op", timeout=2.0))
+        assert len(replies) == 1 and replies[0].ok is None  # the malformed op's error, from the coordinator
+    finally:
+        stop.event.set()
+        thread.join(5)
+        sub.undeclare()
+        if served:
+            served[0].close()
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_lockstep_agent_asks_again_until_the_coordinators_queryable_is_reached(net, lockstep):
+    """A query that reaches no queryable ends at once with no reply. While the coordinator's token is alive, a
+    lockstep agent asks again (in a mesh of peers a token may come before a queryable's route): a turn it
+    skipped, it would not plan, and lockstep would differ from in-process. Realtime gives up at once and
+    encircles (its backoff), as before."""
+    from agent.process import RemoteTable
+
+    keys, s = Keys(prefix()), net()
+    table = RemoteTable(s, keys, 0, timeout=3.0, confirm_claims=lockstep)
+    table.coordinator = 7
+    later: list = []
+
+    def answer(query):
+        query.reply(query.key_expr, Grant(0, True, (), ((1, 0),), 0, 7).pack())
+
+    timer = threading.Timer(0.3, lambda: later.append(net().declare_queryable(keys.turn(0), answer)))
+    timer.start()
+    try:
+        started = time.monotonic()
+        turn = table.turn(0, 0, (1, 0))
+        took = time.monotonic() - started
+        if lockstep:
+            assert turn is not None and turn.priorities == ((1, 0),) and 0.25 < took < 2.0
+        else:
+            assert turn is None and table.failed and took < 0.25
+    finally:
+        timer.join()
+        for q in later:
+            q.undeclare()
+
+
 def test_a_second_coordinator_refuses_itself_within_a_second(net):
     """Probe 3: two coordinators answered with two independent tables."""
     from coordinator.service import Coordinator, Duplicate
