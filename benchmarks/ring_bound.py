@@ -15,7 +15,11 @@ as clear when its gap is at least -SLACK, half the grid's diagonal, so a clear p
 never missed (the bound stays a bound; it may only be a little loose). Walls count the same way.
 
     python benchmarks/ring_bound.py [--scenario moving] [--obstacles 10,20,30,40,50] [--episodes 100] [--seed 0]
-        [--gap 0.0] [--mpc] [--workers 2] [--json FILE]
+        [--gap 0.0] [--hold 0.0] [--mpc] [--workers 2] [--json FILE]
+
+`--hold S`: a point counts only if it stays clear for S seconds more. With S = 3 (`moving_horizon`) it asks what
+the safety layer's soft rows ask of an agent at rest: not to stand where an obstacle will pass within 3 s. That
+bounds a controller that keeps that rule, not every controller.
 
 `--mpc` also flies MPC (default parameters) on each episode and says, on the ticks where capture was possible
 before it captured, how many agents were in the ring and where the others were: mode and distance from the
@@ -50,9 +54,12 @@ def reach_time(distance: float, v_max: float, a_max: float) -> float:
     return v_max / a_max + (distance - v_max * v_max / (2 * a_max)) / v_max
 
 
-def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: float = DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: float = DT,
+                hold: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, fixed, turning): the ticks from the first one at which every agent can be on the ring to the time
-    limit, and at each whether every capture region has a clear point (fixed slots; some turn of the ring)."""
+    limit, and at each whether every capture region has a clear point (fixed slots; some turn of the ring).
+    `hold` (s): a point counts only if it stays clear from that tick for `hold` seconds more (an agent at rest
+    there is not in any obstacle's way over the safety layer's horizon)."""
     ring, n = scenario.ring, len(scenario.agents)
     target = np.array(scenario.target.position)
     if scenario.target.motion != "static":
@@ -61,10 +68,11 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
     gaps = np.hypot(*(starts - target).T) - (ring.radius + ring.eps_r)
     t_reach = max(reach_time(float(d), v_max, a_max) for d in gaps)
     steps = int(round(scenario.time_limit / dt))
+    held = int(round(hold / dt))
     positions = np.array([o.position for o in scenario.obstacles]).reshape(-1, 2)
     velocities = np.array([o.velocity for o in scenario.obstacles]).reshape(-1, 2)
     radii = np.array([o.radius for o in scenario.obstacles])
-    tracks = obstacle_tracks(positions, velocities, radii, scenario.arena, steps, dt)  # the simulator's motion
+    tracks = obstacle_tracks(positions, velocities, radii, scenario.arena, steps + held, dt)  # the simulator's motion
     count = int(round(2 * math.pi / ANGLE_STEP))
     phi = 2 * math.pi * np.arange(count) / count
     rad = np.linspace(ring.radius - ring.eps_r, ring.radius + ring.eps_r, RADII)
@@ -81,11 +89,18 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
     first = int(math.ceil(t_reach / dt - 1e-9))
     ticks = np.arange(first, steps + 1)
     fixed, turning = np.zeros(len(ticks), dtype=bool), np.zeros(len(ticks), dtype=bool)
-    for i, k in enumerate(ticks):
+
+    def clear_at(k: int) -> np.ndarray:
         centre_gap = np.hypot(*(tracks[k] - target).T) - radii
         near = centre_gap < ring.radius + ring.eps_r + own  # the others cannot reach the band
         d = points[:, :, None, :] - tracks[k][near][None, None]
-        clear = walls_ok & np.all(np.hypot(d[..., 0], d[..., 1]) - radii[near] - own >= -slack, axis=-1)
+        return walls_ok & np.all(np.hypot(d[..., 0], d[..., 1]) - radii[near] - own >= -slack, axis=-1)
+
+    ahead = [clear_at(k) for k in range(first, first + held)]  # the ticks after the next one, for `hold`
+    for i, k in enumerate(ticks):
+        ahead.append(clear_at(k + held))
+        clear = np.logical_and.reduce(ahead) if held else ahead[0]
+        ahead.pop(0)
         column = clear.any(axis=0)  # (count,): some radius of the band is clear at this angle
         window = np.zeros(count, dtype=bool)  # at angle sample c: some column within +-eps_phi is clear
         for s in range(-half, half + 1):
@@ -121,10 +136,10 @@ def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, in
 
 
 def _episode(job: tuple) -> dict:
-    kind, m, seed, gap, fly = job
+    kind, m, seed, gap, fly, hold = job
     p = Params()
     scenario = generate(kind, m, 5, seed)
-    times, fixed, turning = clear_ticks(scenario, p.v_max, p.a_max, gap)  # the controller's own limits
+    times, fixed, turning = clear_ticks(scenario, p.v_max, p.a_max, gap, hold=hold)  # the controller's own limits
     out = {"first": float(times[fixed][0]) if fixed.any() else None, "share": (float(fixed.mean()), float(turning.mean())),
            "after": (bool(fixed[times >= LATE].any()), bool(turning[times >= LATE].any()))}
     if fly:
@@ -139,6 +154,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gap", type=float, default=0.0, help="m an agent keeps from obstacles and walls (0: contact-free)")
+    ap.add_argument("--hold", type=float, default=0.0, help="s a clear point must stay clear (3: the safety layer's moving_horizon)")
     ap.add_argument("--mpc", action="store_true", help="also fly MPC and say where its agents were when capture was possible")
     ap.add_argument("--workers", type=int, default=2, help="processes (1: in this one)")
     ap.add_argument("--json", default=None)
@@ -151,10 +167,10 @@ def main() -> None:
     print("|---|---|---|---|---|" + ("---|---|" if args.mpc else ""))
     with get_context("spawn").Pool(args.workers) if args.workers > 1 else contextlib.nullcontext() as pool:
         for m in (int(x) for x in args.obstacles.split(",")):
-            jobs = [(args.scenario, m, seed, args.gap, args.mpc) for seed in range(args.seed, args.seed + args.episodes)]
+            jobs = [(args.scenario, m, seed, args.gap, args.mpc, args.hold) for seed in range(args.seed, args.seed + args.episodes)]
             eps = pool.map(_episode, jobs) if pool is not None else [_episode(job) for job in jobs]
             ok = [e["first"] for e in eps if e["first"] is not None]
-            row = {"scenario": args.scenario, "obstacles": m, "episodes": args.episodes, "seed": args.seed, "gap": args.gap,
+            row = {"scenario": args.scenario, "obstacles": m, "episodes": args.episodes, "seed": args.seed, "gap": args.gap, "hold": args.hold,
                    "possible_fixed": len(ok) / args.episodes,
                    "possible_turning": float(np.mean([e["share"][1] > 0 for e in eps])),
                    "first_possible_fixed_mean": float(np.mean(ok)) if ok else None,

@@ -52,6 +52,17 @@ def test_a_moving_obstacle_opens_the_slot_when_it_has_gone():
     assert fixed[times >= opened].all()
 
 
+def test_a_hold_counts_a_point_only_while_it_stays_clear_that_long():
+    passing = Obstacle((8.5, 4.0), 0.45, (0.0, 0.5))  # covers all of slot 0's region from 6.4 s until 7.7 s
+    times, fixed, _ = ring_bound.clear_ticks(arena([passing]), 1.5, 2.6)
+    _, held, _ = ring_bound.clear_ticks(arena([passing]), 1.5, 2.6, hold=3.0)
+    closes = int(np.argmin(fixed))
+    opens = closes + int(np.argmax(fixed[closes:]))
+    assert fixed[:closes].all() and not fixed[closes:opens].any() and fixed[opens:].all()
+    assert math.isclose(times[closes], 6.4) and math.isclose(times[opens], 7.7)
+    assert held[: closes - 30].all() and not held[closes - 30: opens].any() and held[opens:].all()  # 3 s before
+
+
 def test_a_gap_narrows_what_counts_as_clear():
     post = Obstacle((8.5, 7.5), 0.05)  # on slot 0's centre: its region reaches 0.29 m from it
     _, fixed0, _ = ring_bound.clear_ticks(arena([post]), 1.5, 2.6)  # 0.29 >= 0.05 + 0.2: a contact-free point
