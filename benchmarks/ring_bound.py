@@ -29,6 +29,7 @@ ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial ban
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import math
@@ -96,11 +97,10 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
         d = points[:, :, None, :] - tracks[k][near][None, None]
         return walls_ok & np.all(np.hypot(d[..., 0], d[..., 1]) - radii[near] - own >= -slack, axis=-1)
 
-    ahead = [clear_at(k) for k in range(first, first + held)]  # the ticks after the next one, for `hold`
+    ahead = collections.deque((clear_at(k) for k in range(first, first + held)), maxlen=held + 1)
     for i, k in enumerate(ticks):
-        ahead.append(clear_at(k + held))
-        clear = np.logical_and.reduce(ahead) if held else ahead[0]
-        ahead.pop(0)
+        ahead.append(clear_at(k + held))  # ticks k .. k + held: clear at all of them
+        clear = np.logical_and.reduce(ahead)
         column = clear.any(axis=0)  # (count,): some radius of the band is clear at this angle
         window = np.zeros(count, dtype=bool)  # at angle sample c: some column within +-eps_phi is clear
         for s in range(-half, half + 1):
