@@ -21,9 +21,13 @@ never missed (the bound stays a bound; it may only be a little loose). Walls cou
 the safety layer's soft rows ask of an agent at rest: not to stand where an obstacle will pass within 3 s. That
 bounds a controller that keeps that rule, not every controller.
 
+Each row also counts the episodes whose longest run of possible ticks (fixed slots) lasts at least 1, 2 and 4 s:
+a controller that needs that long to bring its agents in once the slots clear can capture only in those.
+
 `--mpc` also flies MPC (default parameters) on each episode and says, on the ticks where capture was possible
 before it captured, how many agents were in the ring and where the others were: mode and distance from the
-ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial band, off its slot's angle).
+ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial band, off its slot's angle); and
+its clean success in all episodes, in those with a run of 1, 2 and 4 s, and in those without a 1 s run.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from world.generator import generate
 RADII = 9  # radii sampled across the band r_d +- eps_r
 ANGLE_STEP = math.radians(0.5)  # angle between sampled points around the ring
 LATE = 15.0  # s: "possible after": some tick from then on
+WINDOWS = (1.0, 2.0, 4.0)  # s: episodes whose longest run of possible ticks (fixed slots) lasts at least this
 
 
 def reach_time(distance: float, v_max: float, a_max: float) -> float:
@@ -112,9 +117,20 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
     return ticks * dt, fixed, turning
 
 
-def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, int]]:
+def longest_window(possible: np.ndarray, dt: float = DT) -> float:
+    """The longest run of consecutive possible ticks, in seconds (0: none). A controller that needs S seconds to
+    bring every agent in once the obstacles leave the slots can capture only in an episode with a run of S."""
+    best = run = 0
+    for flag in possible:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best * dt
+
+
+def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, int], bool]:
     """MPC on `scenario`: on each tick in `possible` (tick -> capture possible) up to its capture, the agents in
-    the ring, and where the others were, by mode and distance from the ring radius."""
+    the ring, and where the others were, by mode and distance from the ring radius; and whether MPC captured
+    with no collision."""
     from tools.episode import run_mpc
     from world.scoring import members
 
@@ -132,7 +148,7 @@ def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, in
             band = "near" if error[i] < 0.3 else "mid" if error[i] < 1.0 else "far"
             key = f"{tr.modes[k][i]}-{band}" + ("-angle" if error[i] <= ring.eps_r else "")
             where[key] = where.get(key, 0) + 1
-    return inside, where
+    return inside, where, bool(ep.summary["captured"] and ep.summary["collisions"] == 0)
 
 
 def _episode(job: tuple) -> dict:
@@ -141,9 +157,10 @@ def _episode(job: tuple) -> dict:
     scenario = generate(kind, m, 5, seed)
     times, fixed, turning = clear_ticks(scenario, p.v_max, p.a_max, gap, hold=hold)  # the controller's own limits
     out = {"first": float(times[fixed][0]) if fixed.any() else None, "share": (float(fixed.mean()), float(turning.mean())),
-           "after": (bool(fixed[times >= LATE].any()), bool(turning[times >= LATE].any()))}
+           "after": (bool(fixed[times >= LATE].any()), bool(turning[times >= LATE].any())),
+           "longest": longest_window(fixed)}
     if fly:
-        out["inside"], out["where"] = missed(scenario, {int(round(t / DT)): bool(f) for t, f in zip(times, fixed)})
+        out["inside"], out["where"], out["clean"] = missed(scenario, {int(round(t / DT)): bool(f) for t, f in zip(times, fixed)})
     return out
 
 
@@ -162,9 +179,11 @@ def main() -> None:
     rows = []
     late = LATE
     print(f"| obstacles | possible at some tick, fixed slots % / turning % | first possible tick s, fixed (mean) | "
-          f"share of ticks possible, fixed / turning % | episodes possible after {late:.0f} s, fixed / turning % |"
-          + (" MPC: agents in the ring on them (mean) | where the others were (share) |" if args.mpc else ""))
-    print("|---|---|---|---|---|" + ("---|---|" if args.mpc else ""))
+          f"share of ticks possible, fixed / turning % | episodes possible after {late:.0f} s, fixed / turning % | "
+          f"episodes with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s possible, fixed % |"
+          + (" MPC: agents in the ring on them (mean) | where the others were (share) | MPC clean %: all / "
+             f"with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s / without a {WINDOWS[0]:g} s run |" if args.mpc else ""))
+    print("|---|---|---|---|---|---|" + ("---|---|---|" if args.mpc else ""))
     with get_context("spawn").Pool(args.workers) if args.workers > 1 else contextlib.nullcontext() as pool:
         for m in (int(x) for x in args.obstacles.split(",")):
             jobs = [(args.scenario, m, seed, args.gap, args.mpc, args.hold) for seed in range(args.seed, args.seed + args.episodes)]
@@ -177,7 +196,9 @@ def main() -> None:
                    "share_fixed": float(np.mean([e["share"][0] for e in eps])),
                    "share_turning": float(np.mean([e["share"][1] for e in eps])),
                    "possible_after_late_fixed": float(np.mean([e["after"][0] for e in eps])),
-                   "possible_after_late_turning": float(np.mean([e["after"][1] for e in eps])), "late": late}
+                   "possible_after_late_turning": float(np.mean([e["after"][1] for e in eps])), "late": late,
+                   "longest_window_fixed_mean": float(np.mean([e["longest"] for e in eps])),
+                   "window_at_least_fixed": {f"{w:g}": float(np.mean([e["longest"] >= w - 1e-9 for e in eps])) for w in WINDOWS}}
             extra = ""
             if args.mpc:
                 inside = sum((e["inside"] for e in eps), [])
@@ -189,12 +210,23 @@ def main() -> None:
                 row["mpc_in_ring_mean"] = float(np.mean(inside)) if inside else None
                 row["mpc_missing"] = {k: v / total for k, v in sorted(where.items(), key=lambda kv: -kv[1])}
                 top = ", ".join(f"{k} {100 * v:.0f}" for k, v in list(row["mpc_missing"].items())[:5])
-                extra = f" {row['mpc_in_ring_mean'] or 0:.2f} | {top} |"
+
+                def clean_share(chosen):
+                    picked = [e["clean"] for e in chosen]
+                    return float(np.mean(picked)) if picked else None
+
+                row["mpc_clean"] = clean_share(eps)
+                row["mpc_clean_with_window"] = {f"{w:g}": clean_share([e for e in eps if e["longest"] >= w - 1e-9]) for w in WINDOWS}
+                row["mpc_clean_without_window"] = clean_share([e for e in eps if e["longest"] < WINDOWS[0] - 1e-9])
+                shares = [row["mpc_clean"], *row["mpc_clean_with_window"].values(), row["mpc_clean_without_window"]]
+                pct = ["-" if v is None else f"{100 * v:.0f}" for v in shares]
+                extra = f" {row['mpc_in_ring_mean'] or 0:.2f} | {top} | {pct[0]} / {' / '.join(pct[1:-1])} / {pct[-1]} |"
             rows.append(row)
             mean = "-" if not ok else f"{np.mean(ok):.1f}"
             print(f"| {m} | {100 * row['possible_fixed']:.0f} / {100 * row['possible_turning']:.0f} | {mean} | "
                   f"{100 * row['share_fixed']:.0f} / {100 * row['share_turning']:.0f} | "
-                  f"{100 * row['possible_after_late_fixed']:.0f} / {100 * row['possible_after_late_turning']:.0f} |" + extra,
+                  f"{100 * row['possible_after_late_fixed']:.0f} / {100 * row['possible_after_late_turning']:.0f} | "
+                  + " / ".join(f"{100 * v:.0f}" for v in row["window_at_least_fixed"].values()) + " |" + extra,
                   flush=True)
     if args.json:
         with open(args.json, "w") as f:

@@ -63,6 +63,16 @@ def test_a_hold_counts_a_point_only_while_it_stays_clear_that_long():
     assert held[: closes - 30].all() and not held[closes - 30: opens].any() and held[opens:].all()  # 3 s before
 
 
+def test_the_longest_window_is_the_longest_run_of_possible_ticks():
+    passing = Obstacle((8.5, 4.0), 0.45, (0.0, 0.5))  # slot 0 closed from 6.4 s to 7.7 s (3 s earlier with a hold)
+    times, fixed, _ = ring_bound.clear_ticks(arena([passing]), 1.5, 2.6)
+    _, held, _ = ring_bound.clear_ticks(arena([passing]), 1.5, 2.6, hold=3.0)
+    assert math.isclose(times[0], 1.6)
+    assert math.isclose(ring_bound.longest_window(fixed), 4.8)  # 1.6 s to 6.4 s, longer than 7.7 s to 10 s
+    assert math.isclose(ring_bound.longest_window(held), 2.4)  # 1.6 s to 3.4 s is now the shorter
+    assert ring_bound.longest_window(np.zeros(5, dtype=bool)) == 0.0
+
+
 def test_a_gap_narrows_what_counts_as_clear():
     post = Obstacle((8.5, 7.5), 0.05)  # on slot 0's centre: its region reaches 0.29 m from it
     _, fixed0, _ = ring_bound.clear_ticks(arena([post]), 1.5, 2.6)  # 0.29 >= 0.05 + 0.2: a contact-free point
@@ -81,3 +91,6 @@ def test_the_command_line_writes_the_table_and_the_json(tmp_path, monkeypatch, c
     (row,) = __import__("json").loads(out.read_text())
     assert row["obstacles"] == 10 and row["episodes"] == 2 and 0 < row["share_fixed"] <= row["share_turning"] <= 1
     assert 0 <= row["mpc_in_ring_mean"] <= 5 and abs(sum(row["mpc_missing"].values()) - 1) < 1e-9
+    assert set(row["window_at_least_fixed"]) == {"1", "2", "4"} and row["longest_window_fixed_mean"] > 4
+    assert row["window_at_least_fixed"]["4"] == 1.0 and row["mpc_clean_with_window"]["4"] == row["mpc_clean"]
+    assert row["mpc_clean_without_window"] is None and 0 <= row["mpc_clean"] <= 1
