@@ -22,7 +22,8 @@ the safety layer's soft rows ask of an agent at rest: not to stand where an obst
 bounds a controller that keeps that rule, not every controller.
 
 Each row also counts the episodes whose longest run of possible ticks (fixed slots) lasts at least 1, 2 and 4 s:
-a controller that needs that long to bring its agents in once the slots clear can capture only in those.
+a controller that needs that long to bring its agents in once the slots clear (and keeps `--hold`'s rule) can
+capture only in those.
 
 `--mpc` also flies MPC (default parameters) on each episode and says, on the ticks where capture was possible
 before it captured, how many agents were in the ring and where the others were: mode and distance from the

@@ -69,7 +69,7 @@ def test_the_longest_window_is_the_longest_run_of_possible_ticks():
     _, held, _ = ring_bound.clear_ticks(arena([passing]), 1.5, 2.6, hold=3.0)
     assert math.isclose(times[0], 1.6)
     assert math.isclose(ring_bound.longest_window(fixed), 4.8)  # 1.6 s to 6.4 s, longer than 7.7 s to 10 s
-    assert math.isclose(ring_bound.longest_window(held), 2.4)  # 1.6 s to 3.4 s is now the shorter
+    assert math.isclose(ring_bound.longest_window(held), 2.4)  # 7.7 s to 10 s: the first run now ends at 3.4 s
     assert ring_bound.longest_window(np.zeros(5, dtype=bool)) == 0.0
 
 
