@@ -12,7 +12,7 @@ Gains (all in docs/gains.md with the reasons):
   k_r = 2, k_phi = 1      the paper's ratio k_r / k_phi in [1, 2] (worst-case arc pi r versus radial r)
   k_rdot = k_phidot = 0.5 damp the approach without slowing it much
   k_rddot = k_phiddot = 0.01  acceleration is nearly free; the lag already smooths it
-  k_u = 1.5               sets the bandwidth: ~3.5 s to settle from 1 m of error, well inside the 2.57 m/s^2 limit
+  k_u = 0.5               sets the bandwidth: 2.7 s to within 2 cm from 1 m of error, peak 1.8 of the 2.57 m/s^2 limit
   k_s = 4                 strong enough that the agents reach the ring together (Fig. 1 test); eq. 22's k_s, i.e.
                           k_s = 2 in eq. 21's double sum (`simultaneity_matrix`)
 """
@@ -36,7 +36,7 @@ class EncirclementWeights:
     k_phidot: float = 0.5
     k_rddot: float = 0.01
     k_phiddot: float = 0.01
-    k_u: float = 1.5
+    k_u: float = 0.5
     k_s: float = 4.0
 
     def c_e(self) -> np.ndarray:

@@ -243,7 +243,7 @@ def test_a_dense_arena_captures_without_collision():
 
 
 PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline", plan_every=1,
-             hold_planners=False)
+             hold_planners=False, k_u=1.5)  # the slower law: with beta alone the faster one grazes more (docs/gains.md)
 
 
 @pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
