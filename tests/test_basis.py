@@ -68,10 +68,12 @@ def test_a_hunt_captured_or_with_an_agent_away_from_the_ring_or_still_moving_kee
 def test_twenty_agents_an_agent_behind_its_neighbours_is_let_into_the_ring_by_the_basis_taken_again(monkeypatch):
     """Static-10 seed 20010, 20 agents: one agent ends on the far side of its neighbours from its slot and never
     gets past them while the assignment stays the one of the start; with the basis taken again once the hunt
-    is jammed, the ring is captured with no collision."""
+    is jammed, the ring is captured with no collision. The jam was found with the slower encirclement law
+    (`k_u` 1.5, the default until 2026-12-24), which this test keeps: with 0.5 the agent gets past on its own."""
     sc = generate("static", 10, 20, 20010)
-    ep = run_mpc(sc, Params())
+    slower = Params().with_overrides({"k_u": 1.5})
+    ep = run_mpc(sc, slower)
     assert ep.summary["captured"] and ep.summary["collisions"] == 0
     monkeypatch.setattr(wb, "JAM_S", math.inf)
-    ep = run_mpc(sc, Params())
+    ep = run_mpc(sc, slower)
     assert not ep.summary["captured"] and ep.summary["collisions"] == 0
