@@ -273,8 +273,9 @@ def test_a_20_agent_realtime_recording_opens_in_the_indexed_typescript_reader(no
     scenario = dataclasses.replace(generator.generate("static", 10, 20, 3), time_limit=12.0)
     scenario_file.save(scenario, tmp_path / "s.toml")
     path, tag = tmp_path / "twenty.mcap", prefix()
-    p = subprocess.run(HUNT + ["sim", "--prefix", tag, "--scenario-file", str(tmp_path / "s.toml"), "--record", str(path)],
-                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    # held after capture, so the file has 100 states however soon the ring closes (the realtime clock varies)
+    p = subprocess.run(HUNT + ["sim", "--prefix", tag, "--scenario-file", str(tmp_path / "s.toml"), "--record", str(path),
+                               "--hold", "4"], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-2000:]
     assert leftovers(tag) == []
     assert "20 agents" in p.stdout and "in ring" not in p.stdout + p.stderr  # off a terminal: no status line
