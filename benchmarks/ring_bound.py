@@ -149,7 +149,7 @@ def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, in
             band = "near" if error[i] < 0.3 else "mid" if error[i] < 1.0 else "far"
             key = f"{tr.modes[k][i]}-{band}" + ("-angle" if error[i] <= ring.eps_r else "")
             where[key] = where.get(key, 0) + 1
-    return inside, where, bool(ep.summary["captured"] and ep.summary["collisions"] == 0)
+    return inside, where, bool(ep.summary["clean"])
 
 
 def _episode(job: tuple) -> dict:
@@ -179,6 +179,10 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     late = LATE
+
+    def lasts(episode: dict, seconds: float) -> bool:  # its longest run of possible ticks is that long
+        return episode["longest"] >= seconds - 1e-9
+
     print(f"| obstacles | possible at some tick, fixed slots % / turning % | first possible tick s, fixed (mean) | "
           f"share of ticks possible, fixed / turning % | episodes possible after {late:.0f} s, fixed / turning % | "
           f"episodes with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s possible, fixed % |"
@@ -199,7 +203,7 @@ def main() -> None:
                    "possible_after_late_fixed": float(np.mean([e["after"][0] for e in eps])),
                    "possible_after_late_turning": float(np.mean([e["after"][1] for e in eps])), "late": late,
                    "longest_window_fixed_mean": float(np.mean([e["longest"] for e in eps])),
-                   "window_at_least_fixed": {f"{w:g}": float(np.mean([e["longest"] >= w - 1e-9 for e in eps])) for w in WINDOWS}}
+                   "window_at_least_fixed": {f"{w:g}": float(np.mean([lasts(e, w) for e in eps])) for w in WINDOWS}}
             extra = ""
             if args.mpc:
                 inside = sum((e["inside"] for e in eps), [])
@@ -217,8 +221,8 @@ def main() -> None:
                     return float(np.mean(picked)) if picked else None
 
                 row["mpc_clean"] = clean_share(eps)
-                row["mpc_clean_with_window"] = {f"{w:g}": clean_share([e for e in eps if e["longest"] >= w - 1e-9]) for w in WINDOWS}
-                row["mpc_clean_without_window"] = clean_share([e for e in eps if e["longest"] < WINDOWS[0] - 1e-9])
+                row["mpc_clean_with_window"] = {f"{w:g}": clean_share([e for e in eps if lasts(e, w)]) for w in WINDOWS}
+                row["mpc_clean_without_window"] = clean_share([e for e in eps if not lasts(e, WINDOWS[0])])
                 shares = [row["mpc_clean"], *row["mpc_clean_with_window"].values(), row["mpc_clean_without_window"]]
                 pct = ["-" if v is None else f"{100 * v:.0f}" for v in shares]
                 extra = f" {row['mpc_in_ring_mean'] or 0:.2f} | {top} | {pct[0]} / {' / '.join(pct[1:-1])} / {pct[-1]} |"
