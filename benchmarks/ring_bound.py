@@ -23,7 +23,8 @@ bounds a controller that keeps that rule, not every controller.
 
 Each row also counts the episodes whose longest run of possible ticks (fixed slots) lasts at least 1, 2 and 4 s:
 a controller that needs that long to bring its agents in once the slots clear (and keeps `--hold`'s rule) can
-capture only in those.
+capture only in those. The same for a ring that may turn but holds one turn throughout the run (the agents
+come in to slots that stay put).
 
 `--mpc` also flies MPC (default parameters) on each episode and says, on the ticks where capture was possible
 before it captured, how many agents were in the ring and where the others were: mode and distance from the
@@ -62,11 +63,12 @@ def reach_time(distance: float, v_max: float, a_max: float) -> float:
 
 
 def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: float = DT,
-                hold: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                hold: float = 0.0, thetas: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(times, fixed, turning): the ticks from the first one at which every agent can be on the ring to the time
     limit, and at each whether every capture region has a clear point (fixed slots; some turn of the ring).
     `hold` (s): a point counts only if it stays clear from that tick for `hold` seconds more (an agent at rest
-    there is not in any obstacle's way over the safety layer's horizon)."""
+    there is not in any obstacle's way over the safety layer's horizon). `thetas`: `turning` is (ticks, one
+    per ANGLE_STEP of a slot spacing), whether the ring turned by that much is possible."""
     ring, n = scenario.ring, len(scenario.agents)
     target = np.array(scenario.target.position)
     if scenario.target.motion != "static":
@@ -95,7 +97,7 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
         raise ValueError("ANGLE_STEP must divide a slot spacing")
     first = int(math.ceil(t_reach / dt - 1e-9))
     ticks = np.arange(first, steps + 1)
-    fixed, turning = np.zeros(len(ticks), dtype=bool), np.zeros(len(ticks), dtype=bool)
+    fixed, turning = np.zeros(len(ticks), dtype=bool), np.zeros((len(ticks), spacing), dtype=bool)
 
     def clear_at(k: int) -> np.ndarray:
         centre_gap = np.hypot(*(tracks[k] - target).T) - radii
@@ -114,8 +116,8 @@ def clear_ticks(scenario, v_max: float, a_max: float, gap: float = 0.0, dt: floa
         per_theta = np.ones(spacing, dtype=bool)
         for slot in range(n):
             per_theta &= window[slot * spacing: (slot + 1) * spacing]
-        fixed[i], turning[i] = per_theta[0], per_theta.any()
-    return ticks * dt, fixed, turning
+        fixed[i], turning[i] = per_theta[0], per_theta
+    return ticks * dt, fixed, turning if thetas else turning.any(axis=1)
 
 
 def longest_window(possible: np.ndarray, dt: float = DT) -> float:
@@ -126,6 +128,12 @@ def longest_window(possible: np.ndarray, dt: float = DT) -> float:
         run = run + 1 if flag else 0
         best = max(best, run)
     return best * dt
+
+
+def longest_held_window(per_theta: np.ndarray, dt: float = DT) -> float:
+    """The longest run of ticks on which one and the same turn of the ring is possible throughout (`clear_ticks`
+    with `thetas`): what a turning ring needs that holds its rotation while its agents come in."""
+    return max((longest_window(per_theta[:, j], dt) for j in range(per_theta.shape[1])), default=0.0)
 
 
 def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, int], bool]:
@@ -156,10 +164,11 @@ def _episode(job: tuple) -> dict:
     kind, m, seed, gap, fly, hold = job
     p = Params()
     scenario = generate(kind, m, 5, seed)
-    times, fixed, turning = clear_ticks(scenario, p.v_max, p.a_max, gap, hold=hold)  # the controller's own limits
+    times, fixed, per_theta = clear_ticks(scenario, p.v_max, p.a_max, gap, hold=hold, thetas=True)  # the controller's own limits
+    turning = per_theta.any(axis=1)
     out = {"first": float(times[fixed][0]) if fixed.any() else None, "share": (float(fixed.mean()), float(turning.mean())),
            "after": (bool(fixed[times >= LATE].any()), bool(turning[times >= LATE].any())),
-           "longest": longest_window(fixed)}
+           "longest": longest_window(fixed), "longest_turning": longest_held_window(per_theta)}
     if fly:
         out["inside"], out["where"], out["clean"] = missed(scenario, {int(round(t / DT)): bool(f) for t, f in zip(times, fixed)})
     return out
@@ -180,15 +189,16 @@ def main() -> None:
     rows = []
     late = LATE
 
-    def lasts(episode: dict, seconds: float) -> bool:  # its longest run of possible ticks is that long
-        return episode["longest"] >= seconds - 1e-9
+    def lasts(episode: dict, seconds: float, run: str = "longest") -> bool:  # its longest run of possible ticks is that long
+        return episode[run] >= seconds - 1e-9
 
     print(f"| obstacles | possible at some tick, fixed slots % / turning % | first possible tick s, fixed (mean) | "
           f"share of ticks possible, fixed / turning % | episodes possible after {late:.0f} s, fixed / turning % | "
-          f"episodes with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s possible, fixed % |"
+          f"episodes with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s possible, fixed % | "
+          "the same, a turning ring held at one turn % |"
           + (" MPC: agents in the ring on them (mean) | where the others were (share) | MPC clean %: all / "
              f"with a run of {' / '.join(f'{w:g}' for w in WINDOWS)} s / without a {WINDOWS[0]:g} s run |" if args.mpc else ""))
-    print("|---|---|---|---|---|---|" + ("---|---|---|" if args.mpc else ""))
+    print("|---|---|---|---|---|---|---|" + ("---|---|---|" if args.mpc else ""))
     with get_context("spawn").Pool(args.workers) if args.workers > 1 else contextlib.nullcontext() as pool:
         for m in (int(x) for x in args.obstacles.split(",")):
             jobs = [(args.scenario, m, seed, args.gap, args.mpc, args.hold) for seed in range(args.seed, args.seed + args.episodes)]
@@ -203,7 +213,10 @@ def main() -> None:
                    "possible_after_late_fixed": float(np.mean([e["after"][0] for e in eps])),
                    "possible_after_late_turning": float(np.mean([e["after"][1] for e in eps])), "late": late,
                    "longest_window_fixed_mean": float(np.mean([e["longest"] for e in eps])),
-                   "window_at_least_fixed": {f"{w:g}": float(np.mean([lasts(e, w) for e in eps])) for w in WINDOWS}}
+                   "window_at_least_fixed": {f"{w:g}": float(np.mean([lasts(e, w) for e in eps])) for w in WINDOWS},
+                   "longest_window_turning_mean": float(np.mean([e["longest_turning"] for e in eps])),
+                   "window_at_least_turning": {f"{w:g}": float(np.mean([lasts(e, w, "longest_turning") for e in eps]))
+                                               for w in WINDOWS}}
             extra = ""
             if args.mpc:
                 inside = sum((e["inside"] for e in eps), [])
@@ -231,7 +244,8 @@ def main() -> None:
             print(f"| {m} | {100 * row['possible_fixed']:.0f} / {100 * row['possible_turning']:.0f} | {mean} | "
                   f"{100 * row['share_fixed']:.0f} / {100 * row['share_turning']:.0f} | "
                   f"{100 * row['possible_after_late_fixed']:.0f} / {100 * row['possible_after_late_turning']:.0f} | "
-                  + " / ".join(f"{100 * v:.0f}" for v in row["window_at_least_fixed"].values()) + " |" + extra,
+                  + " / ".join(f"{100 * v:.0f}" for v in row["window_at_least_fixed"].values()) + " | "
+                  + " / ".join(f"{100 * v:.0f}" for v in row["window_at_least_turning"].values()) + " |" + extra,
                   flush=True)
     if args.json:
         with open(args.json, "w") as f:

@@ -73,6 +73,17 @@ def test_the_longest_window_is_the_longest_run_of_possible_ticks():
     assert ring_bound.longest_window(np.zeros(5, dtype=bool)) == 0.0
 
 
+def test_a_held_turn_must_stay_possible_through_the_whole_run():
+    on_slot = Obstacle((8.5, 7.5), 0.45)  # closes slot 0 for good: the fixed ring never, some turn always
+    times, fixed, per_theta = ring_bound.clear_ticks(arena([on_slot]), 1.5, 2.6, thetas=True)
+    assert per_theta.shape == (len(times), 144) and not fixed.any() and not per_theta[:, 0].any()
+    assert math.isclose(ring_bound.longest_held_window(per_theta), len(times) * 0.1)
+    # the possible turn moves from one to another: every tick has one, no one turn lasts more than 3 ticks
+    moving = np.array([[1, 0], [1, 0], [0, 1], [0, 1], [0, 1]], dtype=bool)
+    assert math.isclose(ring_bound.longest_window(moving.any(axis=1)), 0.5)
+    assert math.isclose(ring_bound.longest_held_window(moving), 0.3)
+
+
 def test_a_gap_narrows_what_counts_as_clear():
     post = Obstacle((8.5, 7.5), 0.05)  # on slot 0's centre: its region reaches 0.29 m from it
     _, fixed0, _ = ring_bound.clear_ticks(arena([post]), 1.5, 2.6)  # 0.29 >= 0.05 + 0.2: a contact-free point
@@ -94,3 +105,4 @@ def test_the_command_line_writes_the_table_and_the_json(tmp_path, monkeypatch, c
     assert set(row["window_at_least_fixed"]) == {"1", "2", "4"} and row["longest_window_fixed_mean"] > 4
     assert row["window_at_least_fixed"]["4"] == 1.0 and row["mpc_clean_with_window"]["4"] == row["mpc_clean"]
     assert row["mpc_clean_without_window"] is None and 0 <= row["mpc_clean"] <= 1
+    assert row["window_at_least_turning"]["4"] == 1.0 and row["longest_window_turning_mean"] >= row["longest_window_fixed_mean"]
