@@ -134,6 +134,11 @@ def test_rows_average_over_captured_episodes_only():
     assert row["path_length_mean"] == 25.0 and row["path_length_std"] == 5.0
     assert row["collisions"] == 4 and row["episodes_with_collision"] == 2 and row["failed_seeds"] == "2"
     assert row["min_agent_separation"] == 0.5 and row["min_obstacle_clearance"] == 0.0
+    # a turned ring's clean flag is the summary's own: seed 1's collision came after its turned capture
+    turned = [dict(r, captured_turning=r["captured"], capture_time_turning=r["capture_time"],
+                   clean_turning=r["captured"]) for r in rows]
+    (row,) = bench_report.rows_from(turned)
+    assert row["success_rate_turning"] == round(2 / 3, 4) and row["clean_success_rate_turning"] == round(2 / 3, 4)
 
 
 def test_table_puts_the_papers_numbers_beside_ours():

@@ -1,13 +1,16 @@
 """A ring that may turn (agent/formation.py) and its capture criterion (world/scoring.py), scored beside eq. 9's."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from agent import formation
 from agent.encircle import slot_angles
 from world.messages import Ring, WorldState
-from world.scoring import ring_membership, turned_ring_membership
+from world.referee import Referee
+from world.scenario import Scenario, Target
+from world.scoring import Scorer, ring_membership, turned_ring_membership
 
 TARGET = np.array([7.5, 7.5])
 
@@ -32,6 +35,31 @@ def test_a_turned_ring_counts_only_in_the_turned_criterion():
     doubled[1] = doubled[0] + 0.05  # two agents in one slot
     assert not turned_ring_membership(world(doubled))
     assert not turned_ring_membership(world(slots + 0.4, radius=1.2))  # off the ring radially
+
+
+def test_a_turned_ring_is_clean_when_nothing_touched_an_agent_before_its_capture_and_through_the_hold():
+    turned = slot_angles(5) + 0.4  # captured on the turned criterion only, at t = 0
+    on_agent = TARGET[None] + np.array([[math.cos(turned[0]), math.sin(turned[0])]])
+    for hold, clean in ((0.0, True), (1.0, False)):
+        s = Scorer(hold)
+        s.update(world(turned))
+        s.update(replace(world(turned, obstacles=on_agent, radii=np.array([0.3])), tick=5, time=0.5))  # a contact
+        s.update(replace(world(turned), tick=10, time=1.0))
+        out = s.summary()
+        assert out["captured_turning"] and not out["captured"] and out["collisions"] == 1 and not out["clean"]
+        assert out["clean_turning"] is clean  # the contact came after the capture, but within a 1 s hold
+
+
+def test_a_turning_swarms_episode_ends_on_the_turned_ring_and_says_so():
+    scenario = Scenario((15.0, 15.0), Target(tuple(TARGET)), tuple((1.0, float(y)) for y in range(5)), (), time_limit=10.0)
+    turned = slot_angles(5) + 0.4  # a ring on the turned criterion only, from t = 0
+    for turning, over in ((True, [False, True]), (False, [False, False])):
+        ref = Referee(scenario, hold=0.2, turning=turning)
+        ref.start(world(turned))
+        assert [ref.update(replace(world(turned), tick=k, time=0.1 * k)) for k in (1, 2)] == over  # ends 0.2 s on
+        out = ref.summary(0.0)
+        assert out["capture_criterion"] == ("turned" if turning else "fixed")
+        assert out["captured_turning"] and not out["captured"] and out.get("held_in_ring") == (1.0 if turning else None)
 
 
 def test_the_formation_holds_where_it_is_when_nothing_is_in_the_way():

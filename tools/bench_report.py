@@ -66,7 +66,8 @@ def rows_from(summaries: list[dict]) -> list[dict]:
             capture_time_mean=t_mean, capture_time_std=t_std,
             capture_time_first_entry_mean=f_mean, capture_time_first_entry_std=f_std,
             success_rate_turning=round(len(turned) / len(group), 4),
-            clean_success_rate_turning=round(sum(1 for s in turned if s["collisions"] == 0) / len(group), 4),
+            clean_success_rate_turning=round(sum(1 for s in turned if s.get("clean_turning", s["collisions"] == 0))
+                                             / len(group), 4),
             capture_time_turning_mean=r_mean, capture_time_turning_std=r_std,
             path_length_mean=p_mean, path_length_std=p_std,
             collisions=sum(s["collisions"] for s in group),

@@ -86,7 +86,7 @@ def _run(scenario: Scenario, params: Params, decide, method: str, hold: float, t
     the episode and its summary are the Referee's, as in the distributed world."""
     started = wallclock.perf_counter()
     sim = Simulator(scenario, dt=params.dt, alpha=params.alpha)
-    referee = Referee(scenario, method, hold, time_limit)
+    referee = Referee(scenario, method, hold, time_limit, turning=method == "mpc" and params.ring_turn)
     trace = Trace()
     world = sim.state()
     referee.start(world)

@@ -43,6 +43,7 @@ def hunt_command() -> list[str]:
 
 class Swarm:
     piped = ("world",)  # the children whose output is read (the world's summary line)
+    turning = False  # the swarm flies `ring_turn`: the world ends the episode on the turned ring (`run` sets it)
 
     def __init__(self, args, scenario, params_argv: list[str]) -> None:
         self.args = args
@@ -134,7 +135,8 @@ class Swarm:
                 self.spawn(f"agent:{i}", self.agent_flags(i))
         self.spawn("world", ["--scenario-file", self.scenario_file, "--hold", str(a.hold), "--wait-coordinator",
                              "--start-timeout", repr(self.start_timeout()),
-                             "--dt", repr(self.dt), "--alpha", repr(self.alpha)] + clock)
+                             "--dt", repr(self.dt), "--alpha", repr(self.alpha),
+                             "--capture", "turned" if self.turning else "fixed"] + clock)
         self.follow_world()
 
     def follow_world(self) -> None:
@@ -327,7 +329,7 @@ def status_text(agents: dict) -> str:
 def run(args, scenario, params, params_argv: list[str], faults: list[Fault]) -> dict | None:
     stopper = Stopper()
     swarm = Swarm(args, scenario, params_argv)
-    swarm.dt, swarm.alpha = params.dt, params.alpha
+    swarm.dt, swarm.alpha, swarm.turning = params.dt, params.alpha, params.ring_turn
     status = None
     try:
         swarm.start(stopper)

@@ -60,13 +60,13 @@ def not_member(sp: Setpoint) -> str:
 class WorldProcess(Shell):
     def __init__(self, session, keys: Keys, source: WorldSource, lockstep: bool, hold: float,
                  time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0,
-                 episode: int | None = None, resend_after: float = RESEND_AFTER) -> None:
+                 episode: int | None = None, resend_after: float = RESEND_AFTER, turning: bool = False) -> None:
         self.session, self.keys, self.source = session, keys, source
         self.scenario = scenario = source.scenario
         self.lockstep, self.hold_silent, self.answer_timeout, self.resend_after = lockstep, hold_silent, answer_timeout, resend_after
         self.episode = incarnation() if episode is None else episode
         self.dt = source.dt
-        self.referee = Referee(scenario, "mpc", hold, time_limit)
+        self.referee = Referee(scenario, "mpc", hold, time_limit, turning)
         self.drops = DropCounter(keys)
         self.events: queue.Queue = queue.Queue()
         self.agents, self.coordinators, self.worlds = Roster(), Roster(), Roster()
@@ -469,7 +469,8 @@ def run(args, scenario: Scenario | None) -> int:
             bounce(np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), (10.0, 10.0), args.dt)
         time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
         try:
-            with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit) as proc:
+            with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit,
+                                                                        turning=args.capture == "turned") as proc:
                 extra = [keys.alive_coordinators] if args.wait_coordinator else []
                 if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
                     if stopper.stopped:

@@ -1,6 +1,8 @@
 """When an episode ends and what it scored: the one rule every clock uses (in-process, lockstep, realtime).
 
-The episode runs until capture plus `hold` seconds (to see the ring kept), or the time limit.
+The episode runs until capture plus `hold` seconds (to see the ring kept), or the time limit. Capture is eq. 9's,
+the slots fixed at k 2 pi / N, or with `turning` (a swarm whose formation may turn, `ring_turn`) the ring turned
+by any one angle; the summary scores both either way, and says which ended it (`capture_criterion`).
 """
 
 from __future__ import annotations
@@ -12,12 +14,14 @@ from world.scoring import Scorer
 
 
 class Referee:
-    def __init__(self, scenario: Scenario, method: str = "mpc", hold: float = 0.0, time_limit: float | None = None) -> None:
+    def __init__(self, scenario: Scenario, method: str = "mpc", hold: float = 0.0, time_limit: float | None = None,
+                 turning: bool = False) -> None:
         self.scenario = scenario
         self.method = method
         self.hold = hold
+        self.turning = turning
         self.limit = scenario.time_limit if time_limit is None else time_limit
-        self.scorer = Scorer()
+        self.scorer = Scorer(hold, turning)
         self.mode_ticks: dict[str, int] = {}
         self.held_ticks = self.held_in_ring = 0
         self.over = False
@@ -38,12 +42,13 @@ class Referee:
         s = self.scorer
         s.update(world)
         self.last_time = world.time
-        if s.capture_time is not None:
-            if world.time - s.capture_time >= self.hold - 1e-9:
+        captured = s.capture_time_turning if self.turning else s.capture_time
+        if captured is not None:
+            if world.time - captured >= self.hold - 1e-9:
                 self.over = True
                 return True
             self.held_ticks += 1
-            self.held_in_ring += s.in_ring_now
+            self.held_in_ring += s.in_turned_ring_now if self.turning else s.in_ring_now
         self.over = world.time >= self.limit - 1e-9
         return self.over
 
@@ -54,6 +59,7 @@ class Referee:
             agents=len(self.scenario.agents),
             obstacles=len(self.scenario.obstacles),
             method=self.method,
+            capture_criterion="turned" if self.turning else "fixed",
             seed=self.scenario.seed,
             scenario=self.scenario.name,
             sim_time=round(self.last_time, 6),

@@ -7,7 +7,10 @@ agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot un
 paper's (Sec. II-B: T_i,c is "when agent i satisfies both bounds"), the largest over the agents of the first
 time each one was in the ring. A formation that may turn (our extension, `ring_turn`) is scored both ways:
 `capture_time` with the slots at k 2 pi / N as eq. 9 has them, `capture_time_turning` with the slots at
-theta + k 2 pi / N for any one theta (`turned_ring_membership`).
+theta + k 2 pi / N for any one theta (`turned_ring_membership`). Each has its clean flag, captured with no
+collision up to then (and through `hold` seconds after, as the episode runs on after capture): `clean` for the
+fixed slots, `clean_turning` for a turned ring, so a formation that may turn is not charged for the time the
+episode runs on waiting for the fixed slots it does not aim at.
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
@@ -22,9 +25,13 @@ from world.messages import WorldState
 
 
 class Scorer:
-    def __init__(self) -> None:
+    def __init__(self, hold: float = 0.0, turning: bool = False) -> None:
+        self.hold = hold  # s after a capture whose collisions still make it unclean
+        self.turning = turning  # the episode is judged on the turned ring: its membership every tick
+        self.in_turned_ring_now = False
         self.capture_time: float | None = None
         self.capture_time_turning: float | None = None
+        self.collisions_by_turning: int | None = None  # collisions up to the turned ring's capture + hold
         self.agent_capture_times: dict[int, float] = {}
         self.collisions = 0
         self.collision_log: list[tuple[float, str, int, int]] = []
@@ -81,8 +88,13 @@ class Scorer:
         self.in_ring_now = bool(n) and bool(ok.all())
         if self.in_ring_now and self.capture_time is None:
             self.capture_time = w.time
-        if self.capture_time_turning is None and (self.in_ring_now or turned_ring_membership(w)):
+        if self.turning or self.capture_time_turning is None:
+            self.in_turned_ring_now = self.in_ring_now or turned_ring_membership(w)
+        if self.capture_time_turning is None and self.in_turned_ring_now:
             self.capture_time_turning = w.time
+        if (self.collisions_by_turning is None and self.capture_time_turning is not None
+                and w.time - self.capture_time_turning >= self.hold - 1e-9):
+            self.collisions_by_turning = self.collisions
 
     def summary(self) -> dict:
         def num(x: float) -> float | None:
@@ -98,6 +110,8 @@ class Scorer:
             "captured_turning": self.capture_time_turning is not None,
             "capture_time_turning": None if self.capture_time_turning is None else round(self.capture_time_turning, 6),
             "clean": self.capture_time is not None and self.collisions == 0,
+            "clean_turning": self.capture_time_turning is not None
+            and (self.collisions if self.collisions_by_turning is None else self.collisions_by_turning) == 0,
             "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
             "path_length": round(sum(self.path_length.values()), 6),
             "agent_path_lengths": {str(a): round(v, 6) for a, v in sorted(self.path_length.items())},
