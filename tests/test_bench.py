@@ -139,6 +139,9 @@ def test_rows_average_over_captured_episodes_only():
                    clean_turning=r["captured"]) for r in rows]
     (row,) = bench_report.rows_from(turned)
     assert row["success_rate_turning"] == round(2 / 3, 4) and row["clean_success_rate_turning"] == round(2 / 3, 4)
+    assert row["capture_criterion"] == "fixed"  # summaries from before the field: the fixed slots ended them
+    (row,) = bench_report.rows_from([dict(r, capture_criterion="turned") for r in turned])
+    assert row["capture_criterion"] == "turned"
 
 
 def test_table_puts_the_papers_numbers_beside_ours():
@@ -154,6 +157,9 @@ def test_table_puts_the_papers_numbers_beside_ours():
     assert f"| ORCA success % (paper) | {paper.TABLE_I['orca'][50]} |" in text
     assert "| MPC time s (paper) | 17.8±5.4 |" in text and "| ORCA dist. m (paper) | 25.7±10.6 |" in text
     assert "| MPC success % (ours) | 50 |" in text and "| MPC clean success % (ours) | 25 |" in text
+    assert "end on the turned ring" not in text
+    turned = bench_report.table([dict(r, capture_criterion="turned" if r["method"] == "mpc" else "fixed") for r in rows])
+    assert turned.count("MPC's episodes end on the turned ring (ring_turn)") == 2 and "ORCA's episodes" not in turned
     assert "| MPC time s, first entry (ours) | 8.0±0.5 |" in text and "| MPC time s, all in the ring (ours) | 10.0±1.0 |" in text
     assert "| MPC success % / clean %, a turned ring counts | 75 / 50 |" in text and "| MPC time s, all in a turned ring | 9.0±1.5 |" in text
 

@@ -22,7 +22,7 @@ ROW_FIELDS = (
     "path_length_std", "collisions", "collisions_agent", "collisions_obstacle", "collisions_wall",
     "episodes_with_collision", "min_agent_separation", "min_agent_separation_p1", "min_agent_clearance",
     "min_agent_clearance_p1", "min_obstacle_clearance", "min_obstacle_clearance_p1", "failed_seeds", "min_gap",
-    "wall_time_mean", "cpu_time_mean",
+    "wall_time_mean", "cpu_time_mean", "capture_criterion",
 )
 WALL_TIME_FIELDS = ("wall_time_mean", "cpu_time_mean")  # machine-dependent: the rest is deterministic
 
@@ -69,6 +69,7 @@ def rows_from(summaries: list[dict]) -> list[dict]:
             clean_success_rate_turning=round(sum(1 for s in turned if s.get("clean_turning", s["collisions"] == 0))
                                              / len(group), 4),
             capture_time_turning_mean=r_mean, capture_time_turning_std=r_std,
+            capture_criterion="/".join(sorted({s.get("capture_criterion", "fixed") for s in group})),
             path_length_mean=p_mean, path_length_std=p_std,
             collisions=sum(s["collisions"] for s in group),
             min_agent_separation=_worst([s["min_agent_separation"] for s in group]),
@@ -115,6 +116,10 @@ def table(rows: list[dict]) -> str:
         n_eps = sorted({r["episodes"] for r in sub})
         n_agents = sorted({r["agents"] for r in sub})
         head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, {'/'.join(map(str, n_agents))} agents, min_gap {sub[0]['min_gap']}"
+        for method in methods:
+            if any("turned" in r.get("capture_criterion", "fixed") for r in sub if r["method"] == method):
+                head += (f"; {method.upper()}'s episodes end on the turned ring (ring_turn): its success is the"
+                         " \"a turned ring counts\" line, the others are eq. 9's fixed slots, which it does not aim at")
         lines = [head, "| # of obstacles | " + " | ".join(map(str, counts)) + " |", "|---" * (len(counts) + 1) + "|"]
 
         def line(label, fn):
