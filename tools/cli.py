@@ -471,11 +471,9 @@ def _writable(path: str) -> bool:
 
 
 def describe(s: dict) -> str:
-    if s.get("capture_criterion") == "turned":
-        head = (f"captured (turned ring) in {s['capture_time_turning']:.1f} s" if s["captured_turning"]
-                else f"not captured (turned ring) in {s['sim_time']:.1f} s")
-    else:
-        head = f"captured in {s['capture_time']:.1f} s" if s["captured"] else f"not captured in {s['sim_time']:.1f} s"
+    captured, at, ring = (("captured_turning", "capture_time_turning", " (turned ring)")
+                          if s.get("capture_criterion") == "turned" else ("captured", "capture_time", ""))
+    head = f"captured{ring} in {s[at]:.1f} s" if s[captured] else f"not captured{ring} in {s['sim_time']:.1f} s"
     return (
         f"{s['scenario']} ({s['method']}, {s['agents']} agents, {s['obstacles']} obstacles): {head}; "
         f"path length {s['path_length']:.1f} m, {s['collisions']} collisions, "
