@@ -28,7 +28,7 @@ class Scorer:
     def __init__(self, hold: float = 0.0, turning: bool = False) -> None:
         self.hold = hold  # s after a capture whose collisions still make it unclean
         self.turning = turning  # the episode is judged on the turned ring: its membership every tick
-        self.in_turned_ring_now = False
+        self.in_turned_ring_now = False  # current every tick with `turning`; else only until the turned capture
         self.capture_time: float | None = None
         self.capture_time_turning: float | None = None
         self.collisions_by_turning: int | None = None  # collisions up to the turned ring's capture + hold
