@@ -26,10 +26,11 @@ a controller that needs that long to bring its agents in once the slots clear (a
 capture only in those. The same for a ring that may turn but holds one turn throughout the run (the agents
 come in to slots that stay put).
 
-`--mpc` also flies MPC (default parameters) on each episode and says, on the ticks where capture was possible
-before it captured, how many agents were in the ring and where the others were: mode and distance from the
-ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial band, off its slot's angle); and
-its clean success in all episodes, in those with a run of 1, 2 and 4 s, and in those without a 1 s run.
+`--mpc` also flies MPC (default parameters, the slots fixed: `ring_turn=false`) on each episode and says, on
+the ticks where capture was possible before it captured, how many agents were in the ring and where the others
+were: mode and distance from the ring radius (near: under 0.3 m, mid: under 1 m, far; "-angle": in the radial
+band, off its slot's angle); and its clean success in all episodes, in those with a run of 1, 2 and 4 s, and in
+those without a 1 s run.
 """
 
 from __future__ import annotations
@@ -143,7 +144,7 @@ def missed(scenario, possible: dict[int, bool]) -> tuple[list[int], dict[str, in
     from tools.episode import run_mpc
     from world.scoring import members
 
-    ep = run_mpc(scenario, Params())
+    ep = run_mpc(scenario, Params(ring_turn=False))  # the fixed slots, whose windows `possible` has
     tr, ring = ep.trace, scenario.ring
     inside, where = [], {}
     for k, t in enumerate(tr.times):

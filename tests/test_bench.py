@@ -116,17 +116,23 @@ def test_orca_and_mpc_fly_the_same_world_and_setpoints():
     assert set(a.trace.modes[0]) == {"orca"} and a.summary["sim_time"] == b.summary["sim_time"] == 2.0
 
 
-def test_rows_average_over_captured_episodes_only():
-    def summ(seed, captured, t, path, collisions=0):
-        return dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", agents=5, seed=seed,
-                    captured=captured, capture_time=t, capture_time_first_entry=None if t is None else t - 1,
-                    path_length=path, collisions=collisions,
-                    collision_kinds={"agent": collisions, "obstacle": 0, "wall": 0}, min_agent_separation=0.5 + seed,
-                    min_agent_clearance=0.1 + seed, min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
+def summary(seed, fixed, turned=(None, None), path=20.0, collisions=0, criterion="fixed", turned_clean=None):
+    """A bench summary as the scorer writes it: `fixed` and `turned` are (capture time, first entry) or None."""
+    s = dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", agents=5, seed=seed,
+             path_length=path, collisions=collisions, capture_criterion=criterion,
+             collision_kinds={"agent": collisions, "obstacle": 0, "wall": 0}, min_agent_separation=0.5 + seed,
+             min_agent_clearance=0.1 + seed, min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
+    for suffix, (t, first), clean in (("_fixed", fixed, collisions == 0), ("_turning", turned, turned_clean)):
+        s.update({"captured" + suffix: t is not None, "capture_time" + suffix: t, "capture_time_first_entry" + suffix: first,
+                  "clean" + suffix: t is not None and (collisions == 0 if clean is None else clean)})
+    own = "_turning" if criterion == "turned" else "_fixed"
+    return dict(s, **{k: s[k + own] for k in ("captured", "capture_time", "capture_time_first_entry", "clean")})
 
-    rows = [summ(2, False, None, 50.0, 3), summ(0, True, 10.0, 20.0), summ(1, True, 12.0, 30.0, 1)]
+
+def test_rows_average_over_captured_episodes_only():
+    rows = [summary(2, (None, None), path=50.0, collisions=3), summary(0, (10.0, 9.0)), summary(1, (12.0, 11.0), path=30.0, collisions=1)]
     (row,) = bench_report.rows_from(rows)
-    assert row["episodes"] == 3 and row["success_rate"] == round(2 / 3, 4)
+    assert row["episodes"] == 3 and row["success_rate"] == round(2 / 3, 4) and row["capture_criterion"] == "fixed"
     assert row["clean_success_rate"] == round(1 / 3, 4)  # captured with no collision: seed 0 only
     assert row["capture_time_mean"] == 11.0 and row["capture_time_std"] == 1.0
     assert row["capture_time_first_entry_mean"] == 10.0 and row["capture_time_first_entry_std"] == 1.0
@@ -134,14 +140,21 @@ def test_rows_average_over_captured_episodes_only():
     assert row["path_length_mean"] == 25.0 and row["path_length_std"] == 5.0
     assert row["collisions"] == 4 and row["episodes_with_collision"] == 2 and row["failed_seeds"] == "2"
     assert row["min_agent_separation"] == 0.5 and row["min_obstacle_clearance"] == 0.0
-    # a turned ring's clean flag is the summary's own: seed 1's collision came after its turned capture
-    turned = [dict(r, captured_turning=r["captured"], capture_time_turning=r["capture_time"],
-                   clean_turning=r["captured"]) for r in rows]
-    (row,) = bench_report.rows_from(turned)
-    assert row["success_rate_turning"] == round(2 / 3, 4) and row["clean_success_rate_turning"] == round(2 / 3, 4)
-    assert row["capture_criterion"] == "fixed"  # summaries from before the field: the fixed slots ended them
-    (row,) = bench_report.rows_from([dict(r, capture_criterion="turned") for r in turned])
+    assert (row["success_rate_fixed"], row["clean_success_rate_fixed"]) == (row["success_rate"], row["clean_success_rate"])
+    # a swarm whose ring may turn: its headline is its turned ring's with its own clean flag (seed 1's collision
+    # came after its turned capture), and the fixed slots beside it (seed 0 only: 1 ended before its fixed capture)
+    rows = [summary(2, (None, None), path=50.0, collisions=3, criterion="turned"),
+            summary(0, (9.0, 8.0), (8.0, 7.0), criterion="turned"),
+            summary(1, (None, None), (10.0, 9.0), path=30.0, collisions=1, criterion="turned", turned_clean=True)]
+    (row,) = bench_report.rows_from(rows)
     assert row["capture_criterion"] == "turned"
+    assert row["success_rate"] == row["clean_success_rate"] == row["success_rate_turning"] == round(2 / 3, 4)
+    assert row["clean_success_rate_turning"] == round(2 / 3, 4)
+    assert row["capture_time_mean"] == row["capture_time_turning_mean"] == 9.0
+    assert row["capture_time_first_entry_mean"] == row["capture_time_first_entry_turning_mean"] == 8.0
+    assert row["success_rate_fixed"] == row["clean_success_rate_fixed"] == round(1 / 3, 4)
+    assert row["capture_time_fixed_mean"] == 9.0 and row["failed_seeds"] == "2"
+    assert row["path_length_mean"] == 25.0  # over the episodes captured on their own criterion
 
 
 def test_table_puts_the_papers_numbers_beside_ours():
@@ -157,9 +170,11 @@ def test_table_puts_the_papers_numbers_beside_ours():
     assert f"| ORCA success % (paper) | {paper.TABLE_I['orca'][50]} |" in text
     assert "| MPC time s (paper) | 17.8±5.4 |" in text and "| ORCA dist. m (paper) | 25.7±10.6 |" in text
     assert "| MPC success % (ours) | 50 |" in text and "| MPC clean success % (ours) | 25 |" in text
-    assert "end on the turned ring" not in text
+    assert "ring may turn" not in text
     turned = bench_report.table([dict(r, capture_criterion="turned" if r["method"] == "mpc" else "fixed") for r in rows])
-    assert turned.count("MPC's episodes end on the turned ring (ring_turn)") == 2 and "ORCA's episodes" not in turned
+    assert turned.count("MPC's ring may turn (ring_turn): its lines are its turned ring's") == 2 and "ORCA's ring" not in turned
+    assert "| MPC success % / clean %, a turned ring counts" not in turned  # its headline is that already
+    assert "| ORCA success % / clean %, a turned ring counts | 75 / 50 |" in turned
     assert "| MPC time s, first entry (ours) | 8.0±0.5 |" in text and "| MPC time s, all in the ring (ours) | 10.0±1.0 |" in text
     assert "| MPC success % / clean %, a turned ring counts | 75 / 50 |" in text and "| MPC time s, all in a turned ring | 9.0±1.5 |" in text
 

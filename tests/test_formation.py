@@ -46,8 +46,33 @@ def test_a_turned_ring_is_clean_when_nothing_touched_an_agent_before_its_capture
         s.update(replace(world(turned, obstacles=on_agent, radii=np.array([0.3])), tick=5, time=0.5))  # a contact
         s.update(replace(world(turned), tick=10, time=1.0))
         out = s.summary()
-        assert out["captured_turning"] and not out["captured"] and out["collisions"] == 1 and not out["clean"]
+        assert out["captured_turning"] and not out["captured"] and out["collisions"] == 1 and not out["clean_fixed"]
         assert out["clean_turning"] is clean  # the contact came after the capture, but within a 1 s hold
+
+
+def test_a_turned_rings_first_entry_is_the_latest_agent_in_its_slot_of_one_and_the_same_turn():
+    turned = slot_angles(5) + 0.4
+    far = turned.copy()
+    far[3:] += math.radians(36)  # agents 3, 4 a half spacing round: in a ring turned the other way
+    s = Scorer(turning=True)
+    s.update(world(far))  # t = 0: agents 0-2 in the 0.4 ring, 3-4 in the 0.4 + 36 deg one
+    s.update(replace(world(turned), tick=20, time=2.0))  # t = 2: all five in the 0.4 ring (captured)
+    out = s.summary()
+    assert out["capture_time_turning"] == 2.0 and out["capture_time_first_entry_turning"] == 2.0
+    assert out["agent_capture_times"] == out["agent_capture_times_turning"] == {"0": 0.0, "1": 0.0, "2": 0.0, "3": 2.0, "4": 2.0}
+    assert out["agent_capture_times_fixed"] == {"3": 0.0, "4": 0.0}  # 13 deg short of eq. 9's next slots
+    assert out["capture_time_first_entry"] == 2.0 and out["capture_time_first_entry_fixed"] is None
+    s = Scorer()
+    late = turned.copy()
+    late[4] += math.radians(40)
+    s.update(replace(world(late), time=0.0))  # agent 4 out of the 0.4 ring; 0-3 in it
+    s.update(replace(world(late, radius=1.5), tick=10, time=1.0))  # everybody off the ring
+    half = late.copy()
+    half[4] = turned[4]
+    half[:4] += math.radians(40)  # now only agent 4 is in its slot of the 0.4 ring
+    s.update(replace(world(half), tick=30, time=3.0))
+    out = s.summary()
+    assert out["capture_time_turning"] is None and out["capture_time_first_entry_turning"] == 3.0  # per agent, as the paper's
 
 
 def test_a_turning_swarms_episode_ends_on_the_turned_ring_and_says_so():
@@ -59,7 +84,8 @@ def test_a_turning_swarms_episode_ends_on_the_turned_ring_and_says_so():
         assert [ref.update(replace(world(turned), tick=k, time=0.1 * k)) for k in (1, 2)] == over  # ends 0.2 s on
         out = ref.summary(0.0)
         assert out["capture_criterion"] == ("turned" if turning else "fixed")
-        assert out["captured_turning"] and not out["captured"] and out.get("held_in_ring") == (1.0 if turning else None)
+        assert out["captured_turning"] and not out["captured_fixed"] and out.get("held_in_ring") == (1.0 if turning else None)
+        assert out["captured"] is turning  # the headline is the criterion the episode is judged on
 
 
 def test_the_formation_holds_where_it_is_when_nothing_is_in_the_way():

@@ -1,6 +1,11 @@
 """What `hunt bench` makes of its episodes: one row per cell (scenario kind, obstacle count, method), the
 paper's tables with ours beside them, JSON, CSV and plots. Rows come from per-episode summaries alone, so they
-do not depend on the worker count or on the order episodes finish in."""
+do not depend on the worker count or on the order episodes finish in.
+
+A row's headline (`success_rate`, `clean_success_rate`, `capture_time_*`, `capture_time_first_entry_*`,
+`path_length_*`, `failed_seeds`) is each episode's own capture, the one that ended it (`capture_criterion`, the
+summaries' headline keys): eq. 9's fixed slots, or for a swarm whose ring may turn (`ring_turn`) its turned
+ring. Beside it every row scores both ways: `*_fixed` on the fixed slots, `*_turning` on a turned ring."""
 
 from __future__ import annotations
 
@@ -16,13 +21,15 @@ from tools import paper
 METHODS = ("mpc", "orca")
 KINDS = ("static", "moving")
 ROW_FIELDS = (
-    "scenario", "obstacles", "method", "agents", "episodes", "success_rate", "clean_success_rate", "capture_time_mean",
-    "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std", "success_rate_turning",
-    "clean_success_rate_turning", "capture_time_turning_mean", "capture_time_turning_std", "path_length_mean",
+    "scenario", "obstacles", "method", "agents", "episodes", "capture_criterion", "success_rate", "clean_success_rate",
+    "capture_time_mean", "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std",
+    "success_rate_fixed", "clean_success_rate_fixed", "capture_time_fixed_mean", "capture_time_fixed_std",
+    "success_rate_turning", "clean_success_rate_turning", "capture_time_turning_mean", "capture_time_turning_std",
+    "capture_time_first_entry_turning_mean", "capture_time_first_entry_turning_std", "path_length_mean",
     "path_length_std", "collisions", "collisions_agent", "collisions_obstacle", "collisions_wall",
     "episodes_with_collision", "min_agent_separation", "min_agent_separation_p1", "min_agent_clearance",
     "min_agent_clearance_p1", "min_obstacle_clearance", "min_obstacle_clearance_p1", "failed_seeds", "min_gap",
-    "wall_time_mean", "cpu_time_mean", "capture_criterion",
+    "wall_time_mean", "cpu_time_mean",
 )
 WALL_TIME_FIELDS = ("wall_time_mean", "cpu_time_mean")  # machine-dependent: the rest is deterministic
 
@@ -42,6 +49,22 @@ def _worst(values, percentile: float = 0.0) -> float | None:
     return round(float(np.percentile(values, percentile)) if percentile else min(values), 4)
 
 
+def _keys(suffix: str) -> dict:
+    return dict(captured="captured" + suffix, time="capture_time" + suffix, first="capture_time_first_entry" + suffix,
+                clean="clean" + suffix)
+
+
+OWN, FIXED, TURNED = _keys(""), _keys("_fixed"), _keys("_turning")  # the episode's own criterion, and both ways
+
+
+def _scored(group: list[dict], keys: dict) -> tuple:
+    """Success and clean rates, the capture time's and the first entry's mean and std on one criterion."""
+    captured = [s for s in group if s[keys["captured"]]]
+    firsts = [s[keys["first"]] for s in captured if s[keys["first"]] is not None]
+    return (round(len(captured) / len(group), 4), round(sum(1 for s in captured if s[keys["clean"]]) / len(group), 4),
+            *_mean_std([s[keys["time"]] for s in captured]), *_mean_std(firsts))
+
+
 def rows_from(summaries: list[dict]) -> list[dict]:
     """One row per (scenario, obstacles, method); std is the population std over captured episodes."""
     cells: dict[tuple, list[dict]] = {}
@@ -53,23 +76,20 @@ def rows_from(summaries: list[dict]) -> list[dict]:
     for (scenario, m, method, agents), group in sorted(cells.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][0], kv[0][1], METHODS.index(kv[0][2]), kv[0][3])):
         group.sort(key=lambda s: (s["seed"] is None, s["seed"]))
         captured = [s for s in group if s["captured"]]
-        t_mean, t_std = _mean_std([s["capture_time"] for s in captured])
-        f_mean, f_std = _mean_std([s["capture_time_first_entry"] for s in captured if s.get("capture_time_first_entry") is not None])
-        turned = [s for s in group if s.get("captured_turning")]
-        r_mean, r_std = _mean_std([s["capture_time_turning"] for s in turned])
+        success, clean, t_mean, t_std, f_mean, f_std = _scored(group, OWN)
+        fixed, turned = _scored(group, FIXED), _scored(group, TURNED)
         p_mean, p_std = _mean_std([s["path_length"] for s in captured])
         gap = group[0]["min_gap"]
         rows.append(dict(
             scenario=scenario, obstacles=m, method=method, agents=agents, episodes=len(group),
-            success_rate=round(len(captured) / len(group), 4),
-            clean_success_rate=round(sum(1 for s in captured if s["collisions"] == 0) / len(group), 4),
-            capture_time_mean=t_mean, capture_time_std=t_std,
+            capture_criterion="/".join(sorted({s["capture_criterion"] for s in group})),
+            success_rate=success, clean_success_rate=clean, capture_time_mean=t_mean, capture_time_std=t_std,
             capture_time_first_entry_mean=f_mean, capture_time_first_entry_std=f_std,
-            success_rate_turning=round(len(turned) / len(group), 4),
-            clean_success_rate_turning=round(sum(1 for s in turned if s.get("clean_turning", s["collisions"] == 0))
-                                             / len(group), 4),
-            capture_time_turning_mean=r_mean, capture_time_turning_std=r_std,
-            capture_criterion="/".join(sorted({s.get("capture_criterion", "fixed") for s in group})),
+            success_rate_fixed=fixed[0], clean_success_rate_fixed=fixed[1],
+            capture_time_fixed_mean=fixed[2], capture_time_fixed_std=fixed[3],
+            success_rate_turning=turned[0], clean_success_rate_turning=turned[1],
+            capture_time_turning_mean=turned[2], capture_time_turning_std=turned[3],
+            capture_time_first_entry_turning_mean=turned[4], capture_time_first_entry_turning_std=turned[5],
             path_length_mean=p_mean, path_length_std=p_std,
             collisions=sum(s["collisions"] for s in group),
             min_agent_separation=_worst([s["min_agent_separation"] for s in group]),
@@ -116,10 +136,10 @@ def table(rows: list[dict]) -> str:
         n_eps = sorted({r["episodes"] for r in sub})
         n_agents = sorted({r["agents"] for r in sub})
         head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, {'/'.join(map(str, n_agents))} agents, min_gap {sub[0]['min_gap']}"
-        for method in methods:
-            if any("turned" in r.get("capture_criterion", "fixed") for r in sub if r["method"] == method):
-                head += (f"; {method.upper()}'s episodes end on the turned ring (ring_turn): its success is the"
-                         " \"a turned ring counts\" line, the others are eq. 9's fixed slots, which it does not aim at")
+        turning = [m for m in methods if any("turned" in r.get("capture_criterion", "fixed") for r in sub if r["method"] == m)]
+        for method in turning:
+            head += (f"; {method.upper()}'s ring may turn (ring_turn): its lines are its turned ring's, the one its"
+                     " episodes end on (eq. 9's fixed slots, which it does not aim at, are in the JSON)")
         lines = [head, "| # of obstacles | " + " | ".join(map(str, counts)) + " |", "|---" * (len(counts) + 1) + "|"]
 
         def line(label, fn):
@@ -140,7 +160,7 @@ def table(rows: list[dict]) -> str:
             if kind == "moving":
                 line(f"{method.upper()} time s (paper)", lambda m: _ms(*paper.TABLE_II_TIME[method][m]) if m in paper.TABLE_II_TIME[method] else "-")
             line(f"{method.upper()} time s, all in the ring (ours)", of(method, "capture_time", ms))
-        for method in methods:
+        for method in (m for m in methods if m not in turning):
             line(f"{method.upper()} success % / clean %, a turned ring counts", of(method, None, lambda r, k: f"{_pct(r['success_rate_turning'])} / {_pct(r['clean_success_rate_turning'])}"))
             line(f"{method.upper()} time s, all in a turned ring", of(method, "capture_time_turning", ms))
         for method in methods:

@@ -34,7 +34,8 @@ def plot_episode(episode, path: str, title: str | None = None) -> None:
         ax.plot(*agents[0, i], marker="o", ms=4, color=colors[i])
         ax.add_patch(Circle(agents[-1, i], sc.agent_radius, color=colors[i], alpha=0.9))
     s = episode.summary
-    status = f"captured at {s['capture_time']:.1f} s" if s["captured"] else "not captured"
+    ring = " (turned ring)" if s.get("capture_criterion") == "turned" else ""
+    status = f"captured{ring} at {s['capture_time']:.1f} s" if s["captured"] else f"not captured{ring}"
     ax.set_title(title or f"{s.get('scenario', sc.name)}: {status}, {s['collisions']} collisions")
     ax.set_xlim(-0.3, w + 0.3)
     ax.set_ylim(-0.3, h + 0.3)

@@ -5,12 +5,16 @@ eps_r of r_d and its angle within eps_phi of one of the N slots k 2 pi / N; the 
 agent is in the ring and no two share a slot (eps_phi < pi / N makes the slot unambiguous). Two capture times:
 `capture_time`, ours, the first instant every agent is in the ring at once, and `capture_time_first_entry`, the
 paper's (Sec. II-B: T_i,c is "when agent i satisfies both bounds"), the largest over the agents of the first
-time each one was in the ring. A formation that may turn (our extension, `ring_turn`) is scored both ways:
-`capture_time` with the slots at k 2 pi / N as eq. 9 has them, `capture_time_turning` with the slots at
-theta + k 2 pi / N for any one theta (`turned_ring_membership`). Each has its clean flag, captured with no
-collision up to then (and through `hold` seconds after, as the episode runs on after capture): `clean` for the
-fixed slots, `clean_turning` for a turned ring, so a formation that may turn is not charged for the time the
-episode runs on waiting for the fixed slots it does not aim at.
+time each one was in the ring.
+A formation that may turn (our extension, `ring_turn`, the default) is scored both ways: `*_fixed` with the
+slots at k 2 pi / N as eq. 9 has them, `*_turning` with the slots at theta + k 2 pi / N for any one theta
+(`turned_ring_membership`); the turned ring's first entry is the earliest time by which every agent has been in
+its slot of one and the same turned ring (theta on a grid of `THETA_STEPS` per eps_phi, and at most the turned
+capture). Each has its clean flag, captured with no collision up to then (and through `hold` seconds
+after, as the episode runs on after capture), so a formation that may turn is not charged for time spent
+waiting for slots it does not aim at. The headline `captured`, `capture_time`, `capture_time_first_entry` and
+`clean` are the criterion the episode is judged on, as is `agent_capture_times`: the turned ring's with
+`Scorer(turning=True)`, else the fixed slots'.
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
@@ -22,6 +26,8 @@ import math
 import numpy as np
 
 from world.messages import WorldState
+
+THETA_STEPS = 8  # turns of the ring tried per eps_phi for the turned ring's first entries
 
 
 class Scorer:
@@ -44,6 +50,8 @@ class Scorer:
         self._touching: set[tuple[str, int, int]] = set()
         self._members: tuple[int, ...] = ()
         self.in_ring_now = False
+        self._turned_entry: dict[int, np.ndarray] = {}  # by agent id: first time in each turned ring's slot
+        self._turned_n = 0  # the agent count the turns above are for
 
     def update(self, w: WorldState) -> None:
         pos = w.agent_states[:, 0:2]
@@ -92,9 +100,47 @@ class Scorer:
             self.in_turned_ring_now = self.in_ring_now or turned_ring_membership(w)
         if self.capture_time_turning is None and self.in_turned_ring_now:
             self.capture_time_turning = w.time
+        self._turned_entries(w, ids)
         if (self.collisions_by_turning is None and self.capture_time_turning is not None
                 and w.time - self.capture_time_turning >= self.hold - 1e-9):
             self.collisions_by_turning = self.collisions
+
+    def _turned_entries(self, w: WorldState, ids: list[int]) -> None:
+        n = len(ids)
+        if n != self._turned_n:  # a new ring spacing: the old turns mean nothing for it
+            self._turned_entry, self._turned_n = {}, n
+        if n == 0:
+            return
+        ok = turned_slot_membership(w, self._thetas(w, n))
+        for i, a in enumerate(ids):
+            first = self._turned_entry.setdefault(a, np.full(ok.shape[1], math.inf))
+            first[ok[i] & ~np.isfinite(first)] = w.time
+
+    @staticmethod
+    def _thetas(w: WorldState, n: int) -> np.ndarray:
+        spacing = 2 * math.pi / n
+        return np.arange(0.0, spacing, w.ring.eps_phi / THETA_STEPS)
+
+    def turned_entries(self) -> dict[int, float]:
+        """Each hunting agent's first time in its slot of the best turn of the ring: the turn most agents have
+        been in, of those the one whose last agent came first (the paper's T_i,c for a ring that may turn).
+        Never later than the turned capture, at which every agent was in its slot of the exact turn (which the
+        grid of turns may miss by a fraction of eps_phi)."""
+        members = [a for a in self._members if a in self._turned_entry] if len(self._members) == self._turned_n else []
+        if not members:
+            return {}
+        first = np.array([self._turned_entry[a] for a in members])  # (agents, turns)
+        entered = np.isfinite(first).sum(axis=0)
+        latest = np.where(np.isfinite(first), first, -np.inf).max(axis=0)
+        column = first[:, int(np.lexsort((latest, -entered))[0])]
+        if self.capture_time_turning is not None:
+            column = np.minimum(column, self.capture_time_turning)
+        return {a: float(t) for a, t in zip(members, column) if math.isfinite(t)}
+
+    def first_entry_turning(self, entries: dict[int, float]) -> float | None:
+        if not self._members or set(self._members) - set(entries):
+            return None
+        return round(max(entries.values()), 6)
 
     def summary(self) -> dict:
         def num(x: float) -> float | None:
@@ -103,16 +149,27 @@ class Scorer:
         first_entry = None  # over the agents hunting at the end (one that left never holds it back)
         if self._members and set(self._members) <= set(self.agent_capture_times):
             first_entry = round(max(self.agent_capture_times[a] for a in self._members), 6)
+        fixed = (self.capture_time, first_entry, self.collisions)
+        turned_entries = self.turned_entries()
+        turned = (self.capture_time_turning, self.first_entry_turning(turned_entries),
+                  self.collisions if self.collisions_by_turning is None else self.collisions_by_turning)
+        both = {}
+        for suffix, (at, first, collisions) in (("_fixed", fixed), ("_turning", turned)):
+            both.update({
+                "captured" + suffix: at is not None,
+                "capture_time" + suffix: None if at is None else round(at, 6),
+                "capture_time_first_entry" + suffix: first,
+                "clean" + suffix: at is not None and collisions == 0,
+            })
+        own = "_turning" if self.turning else "_fixed"  # the headline: the capture the episode is judged on
+        times = {suffix: {str(a): round(t, 6) for a, t in sorted(entries.items())}
+                 for suffix, entries in (("_fixed", self.agent_capture_times), ("_turning", turned_entries))}
         return {
-            "captured": self.capture_time is not None,
-            "capture_time": None if self.capture_time is None else round(self.capture_time, 6),
-            "capture_time_first_entry": first_entry,
-            "captured_turning": self.capture_time_turning is not None,
-            "capture_time_turning": None if self.capture_time_turning is None else round(self.capture_time_turning, 6),
-            "clean": self.capture_time is not None and self.collisions == 0,
-            "clean_turning": self.capture_time_turning is not None
-            and (self.collisions if self.collisions_by_turning is None else self.collisions_by_turning) == 0,
-            "agent_capture_times": {str(a): round(t, 6) for a, t in sorted(self.agent_capture_times.items())},
+            **{key: both[key + own] for key in ("captured", "capture_time", "capture_time_first_entry", "clean")},
+            **both,
+            "agent_capture_times": times[own],
+            "agent_capture_times_fixed": times["_fixed"],
+            "agent_capture_times_turning": times["_turning"],
             "path_length": round(sum(self.path_length.values()), 6),
             "agent_path_lengths": {str(a): round(v, 6) for a, v in sorted(self.path_length.items())},
             "min_agent_separation": num(self.min_agent_separation),
@@ -143,6 +200,21 @@ def members(positions: np.ndarray, target: np.ndarray, ring) -> np.ndarray:
     ok = (np.abs(r - ring.radius) <= ring.eps_r) & (off <= ring.eps_phi)
     slot %= n
     counts = np.bincount(slot[ok], minlength=n)
+    return ok & (counts[slot] == 1)
+
+
+def turned_slot_membership(w: WorldState, thetas: np.ndarray) -> np.ndarray:
+    """(N, len(thetas)): agent i within the ring tolerances of a slot theta + k 2 pi / N that no other agent
+    shares, for each theta: `members` for every turn of the ring at once."""
+    n = len(w.agent_ids)
+    d = w.agent_states[:, 0:2] - w.target_position
+    near = np.abs(np.hypot(d[:, 0], d[:, 1]) - w.ring.radius) <= w.ring.eps_r  # (N,)
+    rel = np.arctan2(d[:, 1], d[:, 0])[:, None] - thetas[None]  # (N, T)
+    spacing = 2 * math.pi / n
+    slot = np.round(rel / spacing)
+    ok = near[:, None] & (np.abs(rel - slot * spacing) <= w.ring.eps_phi)
+    slot = (slot.astype(np.int64) % n) + n * np.arange(len(thetas))[None]  # one slot number per (turn, slot)
+    counts = np.bincount(slot[ok], minlength=n * len(thetas))
     return ok & (counts[slot] == 1)
 
 
