@@ -56,7 +56,7 @@ class Params:
     beta_closing: bool = False  # the beta range also grows with the closing speed (the safety layer does that job)
     safety_layer: bool = True  # the safety layer (agent/safety.py, docs/safety.md) has the last word on every input
     give_way: bool = True  # a planner the safety layer holds at rest against a stopped better-ranked agent backs off (docs/gains.md)
-    ring_turn: bool = False  # the formation may turn to where moving obstacles leave its slots free (agent/formation.py)
+    ring_turn: bool = True  # the formation may turn to where moving obstacles leave its slots free (agent/formation.py)
     ring_clearance: float = 0.15  # m beyond the agent radius a turning ring keeps its slots from obstacles
     predict_gap: float = 0.15  # m, predicted surface gap that counts as an obstacle interaction
 

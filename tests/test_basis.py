@@ -69,9 +69,10 @@ def test_twenty_agents_an_agent_behind_its_neighbours_is_let_into_the_ring_by_th
     """Static-10 seed 20010, 20 agents: one agent ends on the far side of its neighbours from its slot and never
     gets past them while the assignment stays the one of the start; with the basis taken again once the hunt
     is jammed, the ring is captured with no collision. The jam was found with the slower encirclement law
-    (`k_u` 1.5, the default until 2026-12-24), which this test keeps: with 0.5 the agent gets past on its own."""
+    (`k_u` 1.5, the default until 2026-12-24) and the slots fixed, which this test keeps: with 0.5, or with a
+    ring that may turn, the agent gets past on its own."""
     sc = generate("static", 10, 20, 20010)
-    slower = Params().with_overrides({"k_u": 1.5})
+    slower = Params().with_overrides({"k_u": 1.5, "ring_turn": False})
     ep = run_mpc(sc, slower)
     assert ep.summary["captured"] and ep.summary["collisions"] == 0
     monkeypatch.setattr(wb, "JAM_S", math.inf)

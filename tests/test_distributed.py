@@ -21,7 +21,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 HUNT = [os.path.join(os.path.dirname(sys.executable), "hunt")]
 if not os.path.exists(HUNT[0]):
     HUNT = [sys.executable, "-m", "tools.cli"]
-SAME = ("captured", "capture_time", "capture_time_turning", "capture_criterion", "agent_capture_times", "path_length", "agent_path_lengths", "min_agent_separation",
+SAME = ("captured", "capture_time", "capture_time_first_entry", "clean", "capture_time_fixed", "capture_time_turning",
+        "capture_time_first_entry_turning", "capture_criterion", "agent_capture_times", "path_length", "agent_path_lengths", "min_agent_separation",
         "min_agent_clearance", "min_obstacle_clearance", "min_wall_clearance", "collisions", "mode_share")
 
 
@@ -57,7 +58,7 @@ def run_swarm(*args: str, timeout: float = 240) -> dict:
 
 
 @pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=1"),
-                                      ("moving", "20", "37001", "ring_turn=true")])
+                                      ("moving", "20", "37001", "ring_turn=false")])
 def test_lockstep_equals_inprocess(scenario):
     kind, m, seed, *params = scenario
     flags = ["--scenario", kind, "--obstacles", m, "--seed", seed] + [f for p in params for f in ("--param", p)]
@@ -68,8 +69,10 @@ def test_lockstep_equals_inprocess(scenario):
         assert got[key] == ref[key], key
     assert got["clock"] == "lockstep" and got["deadline_misses"] == 0 and got["processes"] == 7
     assert got["mode_share"].get("plan", 0) > 0  # the reservation table really was used
-    if "ring_turn=true" in params:  # the world ended it on the turned ring, as the in-process loop did
-        assert got["capture_criterion"] == "turned" and got["captured_turning"] and got["sim_time"] == got["capture_time_turning"]
+    # the world ended it on the ring the agents fly, as the in-process loop did: turned (the default) or fixed
+    criterion, suffix = ("fixed", "_fixed") if "ring_turn=false" in params else ("turned", "_turning")
+    assert got["capture_criterion"] == criterion and got["captured"] and got["sim_time"] == got["capture_time"]
+    assert got["capture_time"] == got["capture_time" + suffix]
 
 
 @pytest.mark.slow

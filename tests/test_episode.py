@@ -45,10 +45,12 @@ def test_an_agent_stuck_behind_a_neighbour_settled_on_its_slot_plans_around_it()
 def test_planners_queued_behind_an_agent_the_simultaneity_term_holds_go_round_it():
     # static-50 seed 28236: agent 0, settled 0.4 m off the ring (the planners' radial errors hold it there),
     # stands in the way of three planners; the joint prediction had it move in as they came, so their plans
-    # waited for it and it for them, for 25 s. Predicted with the planners held, it stays, and they go round
-    s = run("static", 50, 28236)
+    # waited for it and it for them, for 25 s. Predicted with the planners held, it stays, and they go round.
+    # Found with the slots fixed; a ring that may turn lets the three in beside it either way
+    s = run("static", 50, 28236, ring_turn=False)
     assert s["captured"] and s["collisions"] == 0, s
-    assert not run("static", 50, 28236, hold_planners=False)["captured"]
+    assert not run("static", 50, 28236, hold_planners=False, ring_turn=False)["captured"]
+    assert run("static", 50, 28236)["clean"]
 
 
 def test_two_planners_pressed_together_in_a_neck_the_worse_ranked_gives_way():
@@ -243,14 +245,15 @@ def test_a_dense_arena_captures_without_collision():
 
 
 PAPER = dict(connectivity=4, plan_goal="target", beta_mode="replace", safety_layer=False, tracker="spline", plan_every=1,
-             hold_planners=False, k_u=1.5)  # the slower law: with beta alone the faster one grazes more (docs/gains.md)
+             hold_planners=False, k_u=1.5, ring_turn=False)  # the slower law: with beta alone the faster one grazes more (docs/gains.md)
 
 
 @pytest.mark.parametrize("kind, m, seed", [("static", 10, 0), ("moving", 10, 2)])
 def test_the_papers_variant_still_hunts(kind, m, seed):
-    # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer, the spline tracker
+    # 4-connected planner, the target's cell as the goal, beta alone when active, no safety layer, the spline tracker,
+    # the slots fixed
     s = run(kind, m, seed, **PAPER)
-    assert s["captured"], s
+    assert s["captured"] and s["capture_criterion"] == "fixed", s
     assert s["mode_share"].get("beta", 0) < 0.2
 
 

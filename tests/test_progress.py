@@ -3,6 +3,8 @@ pseudo-terminal; nothing extra when the output is not a terminal or with --json.
 
 from __future__ import annotations
 
+import re
+
 import fcntl
 import os
 import pty
@@ -55,7 +57,7 @@ def test_a_hunt_on_a_terminal_shows_one_live_status_line():
     last = frames[-1]
     for word in ("t ", "tick", "in ring", "/3", "latency", "misses"):
         assert word in last, last
-    assert "captured in" in out.splitlines()[-2] + out.splitlines()[-1]  # then the summary as always
+    assert re.search(r"captured( \(turned ring\))? in", out.splitlines()[-2] + out.splitlines()[-1])  # then the summary
     assert "Traceback" not in out and leftovers(tag) == []
 
 

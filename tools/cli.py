@@ -105,8 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--scenario-file", metavar="F", help="TOML scenario (overrides the generator flags)")
     world.add_argument("--lockstep", action="store_true", help="advance only when every hunting agent answered")
     world.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
-    world.add_argument("--capture", choices=("fixed", "turned"), default="fixed",
-                       help="what ends the episode: eq. 9's fixed slots, or the ring turned by any one angle (agents with ring_turn)")
+    world.add_argument("--capture", choices=("fixed", "turned"), default="turned",
+                       help="what ends the episode: the ring turned by any one angle (the agents' default, ring_turn), or eq. 9's fixed slots (agents with ring_turn=false)")
     world.add_argument("--time-limit", type=float, default=None, metavar="SECONDS", help="override the scenario's limit")
     world.add_argument("--dt", type=float, default=0.1, metavar="SECONDS", help="control period (default 0.1)")
     world.add_argument("--alpha", type=float, default=5.5759, help="drone model constant (default 5.5759)")
@@ -471,9 +471,8 @@ def _writable(path: str) -> bool:
 
 
 def describe(s: dict) -> str:
-    captured, at, ring = (("captured_turning", "capture_time_turning", " (turned ring)")
-                          if s.get("capture_criterion") == "turned" else ("captured", "capture_time", ""))
-    head = f"captured{ring} in {s[at]:.1f} s" if s[captured] else f"not captured{ring} in {s['sim_time']:.1f} s"
+    ring = " (turned ring)" if s.get("capture_criterion") == "turned" else ""
+    head = f"captured{ring} in {s['capture_time']:.1f} s" if s["captured"] else f"not captured{ring} in {s['sim_time']:.1f} s"
     return (
         f"{s['scenario']} ({s['method']}, {s['agents']} agents, {s['obstacles']} obstacles): {head}; "
         f"path length {s['path_length']:.1f} m, {s['collisions']} collisions, "
