@@ -56,8 +56,13 @@ def rotation(world, phi_base: np.ndarray, clearance: float, dt: float, tracks: n
     times = np.arange(len(tracks)) * per * dt
     centre = world.target_position[None] + times[:, None] * world.target_velocity[None]  # (T, 2)
     ang = held + delta[:, None] + phi_base[None]  # (C, N)
-    slots = centre[None, None] + world.ring.radius * np.stack([np.cos(ang), np.sin(ang)], -1)[:, :, None]  # (C, N, T, 2)
-    gap = np.hypot(*np.moveaxis(slots[:, :, :, None] - tracks[None, None], -1, 0)) - world.obstacle_radii
-    blocked = np.maximum(clearance - gap.min(axis=(2, 3)), 0.0)  # (C, N) m by which each slot is too close
+    # an obstacle whose surface stays `clearance` off the whole ring at every instant blocks no slot of any turn
+    off_ring = np.abs(np.hypot(*np.moveaxis(tracks - centre[:, None], -1, 0)) - world.ring.radius) - world.obstacle_radii
+    near = np.flatnonzero((off_ring < clearance + 1e-9).any(axis=0))  # the margin: rounding never drops a real one
+    blocked = np.zeros(ang.shape)  # (C, N) m by which each slot is too close
+    if len(near):
+        slots = centre[None, None] + world.ring.radius * np.stack([np.cos(ang), np.sin(ang)], -1)[:, :, None]  # (C, N, T, 2)
+        gap = np.hypot(*np.moveaxis(slots[:, :, :, None] - tracks[None, None][:, :, :, near], -1, 0)) - world.obstacle_radii[near]
+        blocked = np.maximum(clearance - gap.min(axis=(2, 3)), 0.0)
     cost = blocked.sum(axis=1) + TURN_PRICE * np.abs(delta)
     return float(wrap(held + delta[int(np.argmin(cost))]))
