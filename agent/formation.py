@@ -16,6 +16,7 @@ import numpy as np
 
 from agent.dynamics import obstacle_tracks
 from agent.encircle import wrap
+from agent.kernels import floats, jit
 
 CANDIDATES = 37  # rotations tried, evenly over +-half a slot spacing around the held one
 LOOK_AHEAD = 3.0  # s over which a slot must stay free (the planner window t_w)
@@ -56,13 +57,35 @@ def rotation(world, phi_base: np.ndarray, clearance: float, dt: float, tracks: n
     times = np.arange(len(tracks)) * per * dt
     centre = world.target_position[None] + times[:, None] * world.target_velocity[None]  # (T, 2)
     ang = held + delta[:, None] + phi_base[None]  # (C, N)
-    # an obstacle whose surface stays `clearance` off the whole ring at every instant blocks no slot of any turn
-    off_ring = np.abs(np.hypot(*np.moveaxis(tracks - centre[:, None], -1, 0)) - world.ring.radius) - world.obstacle_radii
-    near = np.flatnonzero((off_ring < clearance + 1e-9).any(axis=0))  # the margin: rounding never drops a real one
-    blocked = np.zeros(ang.shape)  # (C, N) m by which each slot is too close
-    if len(near):
-        slots = centre[None, None] + world.ring.radius * np.stack([np.cos(ang), np.sin(ang)], -1)[:, :, None]  # (C, N, T, 2)
-        gap = np.hypot(*np.moveaxis(slots[:, :, :, None] - tracks[None, None][:, :, :, near], -1, 0)) - world.obstacle_radii[near]
-        blocked = np.maximum(clearance - gap.min(axis=(2, 3)), 0.0)
+    blocked = slot_blocking(centre, floats(tracks), floats(world.obstacle_radii), float(world.ring.radius),
+                            np.cos(ang), np.sin(ang), float(clearance))
     cost = blocked.sum(axis=1) + TURN_PRICE * np.abs(delta)
     return float(wrap(held + delta[int(np.argmin(cost))]))
+
+
+@jit
+def slot_blocking(centre, tracks, radii, radius, cos_ang, sin_ang, clearance):
+    """(C, N) m by which slot n of turn c comes closer than `clearance` to an obstacle's surface at any of the
+    instants: the slot at centre[t] + radius (cos_ang, sin_ang)[c, n], obstacle m at tracks[t, m] with radius
+    radii[m]. An obstacle whose surface stays `clearance` off the whole ring at every instant blocks no slot of
+    any turn (triangle inequality), so it is skipped (with a margin, so rounding never skips one that counts)."""
+    n_t, n_m = tracks.shape[0], tracks.shape[1]
+    near = np.zeros(n_m, dtype=np.bool_)
+    for t in range(n_t):
+        for m in range(n_m):
+            off = abs(np.hypot(tracks[t, m, 0] - centre[t, 0], tracks[t, m, 1] - centre[t, 1]) - radius) - radii[m]
+            if off < clearance + 1e-9:
+                near[m] = True
+    blocked = np.zeros(cos_ang.shape)
+    for c in range(cos_ang.shape[0]):
+        for k in range(cos_ang.shape[1]):
+            least = np.inf
+            for t in range(n_t):
+                x = centre[t, 0] + radius * cos_ang[c, k]
+                y = centre[t, 1] + radius * sin_ang[c, k]
+                for m in range(n_m):
+                    if near[m]:
+                        gap = np.hypot(x - tracks[t, m, 0], y - tracks[t, m, 1]) - radii[m]
+                        least = min(least, gap)
+            blocked[c, k] = max(clearance - least, 0.0)
+    return blocked

@@ -1,6 +1,7 @@
 """The plain numpy/scipy transcription of the planner's and the prediction's hot path, as it was before the
 compiled kernels (main at e4fa00d), and of the obstacles' motion and the safety layer's rows and QP as issue 11
-left them (main at 0f5b416): the reference the fast paths in agent/ are pinned to (tests/test_kernels.py).
+left them (main at 0f5b416), and the turning ring's slot test as it was added (main at 9d8eede): the reference
+the fast paths in agent/ are pinned to (tests/test_kernels.py).
 
 Each function has the signature of the agent/ function of the same name, so a test can swap it in.
 """
@@ -656,3 +657,11 @@ def trajectory_margin(points, centers, need, arena, own):  # main at 6825b3b: nu
     w, h = arena
     walls = np.stack([points[:, 0], w - points[:, 0], points[:, 1], h - points[:, 1]], axis=-1) - own
     return float(min(gap.min(initial=np.inf), walls.min()))
+
+
+def slot_blocking(centre, tracks, radii, radius, cos_ang, sin_ang, clearance):
+    """agent/formation.py's rotation, every slot of every turn against every obstacle at every instant."""
+    ang_xy = np.stack([cos_ang, sin_ang], -1)  # (C, N, 2)
+    slots = centre[None, None] + radius * ang_xy[:, :, None]  # (C, N, T, 2)
+    gap = np.hypot(*np.moveaxis(slots[:, :, :, None] - tracks[None, None], -1, 0)) - radii
+    return np.maximum(clearance - gap.min(axis=(2, 3)), 0.0)

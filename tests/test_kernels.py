@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent import costgrid as cg
-from agent import dynamics, encircle, hunter, limits, planner, safety, tracking
+from agent import dynamics, encircle, formation, hunter, limits, planner, safety, tracking
 from agent.avoidance import BetaParams, Surroundings, beta_input, comes_within
 from agent.dynamics import Drone
 from agent.hunter import ForecastCache, Hunter
@@ -185,6 +185,21 @@ def test_obstacle_motion_equals_the_reference_to_the_bit():
     assert same(dynamics.bounce(view, velocities, radii, arena)[0], ref.bounce(positions, velocities, radii, arena)[0])
 
 
+def test_the_turning_rings_slot_test_equals_the_reference_to_the_bit():
+    rng = np.random.default_rng(5)
+    skipped = 0
+    for trial in range(200):
+        t, m, c, n = int(rng.integers(1, 8)), int(rng.integers(0, 30)), int(rng.integers(1, 40)), int(rng.integers(1, 21))
+        centre = rng.uniform(3, 12, (1, 2)) + np.cumsum(rng.normal(0, 0.05, (t, 2)), axis=0)
+        tracks = centre[:, None] + rng.normal(0, 2.5, (t, m, 2)) + np.cumsum(rng.normal(0, 0.1, (t, m, 2)), axis=0)
+        radii, ang = rng.uniform(0.3, 1.0, m), rng.uniform(-7, 7, (c, n))
+        args = (centre, tracks, radii, 1.0, np.cos(ang), np.sin(ang), float(rng.uniform(0.2, 0.5)))
+        fast, slow = formation.slot_blocking(*args), ref.slot_blocking(*args) if m else np.zeros((c, n))
+        assert same(fast, slow), trial
+        skipped += int(m > 0 and not fast.any())
+    assert 0 < skipped < 150  # slots were blocked in most trials, and in some no obstacle came near the ring
+
+
 def test_the_spline_equals_scipys():
     rng = np.random.default_rng(3)
     for trial in range(300):
@@ -331,6 +346,7 @@ REFERENCE = {  # where the hot path looks each function up, and the reference to
     (hunter, "predict_encirclement"): ref.predict_encirclement, (limits, "limit_input"): ref.limit_input,
     (world_sim, "step"): ref.step, (world_sim, "bounce"): ref.bounce, (hunter, "obstacle_tracks"): ref.obstacle_tracks,
     (hunter, "beta_input"): ref.beta_input, (hunter, "comes_within"): ref.comes_within,
+    (formation, "slot_blocking"): ref.slot_blocking,
 }
 
 
