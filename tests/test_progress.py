@@ -3,11 +3,10 @@ pseudo-terminal; nothing extra when the output is not a terminal or with --json.
 
 from __future__ import annotations
 
-import re
-
 import fcntl
 import os
 import pty
+import re
 import select
 import struct
 import subprocess
