@@ -209,13 +209,14 @@ def plot_rows(rows: list[dict], folder: str) -> list[str]:
                 continue
             xs = [r["obstacles"] for r in rs]
             c = colors[method]
-            a1.plot(xs, [100 * r["success_rate"] for r in rs], "o-", color=c, label=f"{method.upper()} (ours)")
-            a1.plot(xs, [100 * r["clean_success_rate"] for r in rs], "s:", color=c, label=f"{method.upper()} clean (ours)")
+            ring = ", turned ring" if any("turned" in r.get("capture_criterion", "fixed") for r in rs) else ""
+            a1.plot(xs, [100 * r["success_rate"] for r in rs], "o-", color=c, label=f"{method.upper()}{ring} (ours)")
+            a1.plot(xs, [100 * r["clean_success_rate"] for r in rs], "s:", color=c, label=f"{method.upper()}{ring} clean (ours)")
             for key, fmt, what in (("capture_time", "o-", "all in the ring"), ("capture_time_first_entry", "s:", "first entry")):
                 t = [(r["obstacles"], r[key + "_mean"], r[key + "_std"]) for r in rs if r[key + "_mean"] is not None]
                 if t:
                     a2.errorbar([x for x, _, _ in t], [m for _, m, _ in t], yerr=[s for _, _, s in t], fmt=fmt, color=c,
-                                capsize=3, label=f"{method.upper()} {what} (ours)")
+                                capsize=3, label=f"{method.upper()}{ring} {what} (ours)")
             if kind == "static":
                 px = sorted(paper.TABLE_I[method])
                 a1.plot(px, [paper.TABLE_I[method][x] for x in px], "x--", color=c, alpha=0.6, ms=9, label=f"{method.upper()} (paper)")
