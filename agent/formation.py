@@ -67,25 +67,29 @@ def rotation(world, phi_base: np.ndarray, clearance: float, dt: float, tracks: n
 def slot_blocking(centre, tracks, radii, radius, cos_ang, sin_ang, clearance):
     """(C, N) m by which slot n of turn c comes closer than `clearance` to an obstacle's surface at any of the
     instants: the slot at centre[t] + radius (cos_ang, sin_ang)[c, n], obstacle m at tracks[t, m] with radius
-    radii[m]. An obstacle whose surface stays `clearance` off the whole ring at every instant blocks no slot of
-    any turn (triangle inequality), so it is skipped (with a margin, so rounding never skips one that counts)."""
+    radii[m]. An obstacle whose surface is `clearance` off the whole ring at an instant blocks no slot of any
+    turn then (triangle inequality), so that instant of it is skipped, and so is a slot farther from it than the
+    clearance (by the squared distance, before the square root); both with a margin, so rounding never skips
+    one that counts, and a skipped one could only have left the slot unblocked."""
     n_t, n_m = tracks.shape[0], tracks.shape[1]
-    near = np.zeros(n_m, dtype=np.bool_)
+    pairs = np.empty((n_t * n_m, 2), dtype=np.int64)  # (instant, obstacle) near the ring then
+    n_pairs = 0
     for t in range(n_t):
         for m in range(n_m):
             off = abs(np.hypot(tracks[t, m, 0] - centre[t, 0], tracks[t, m, 1] - centre[t, 1]) - radius) - radii[m]
             if off < clearance + 1e-9:
-                near[m] = True
+                pairs[n_pairs, 0], pairs[n_pairs, 1] = t, m
+                n_pairs += 1
+    reach2 = (radii + clearance + 1e-6) ** 2  # a slot farther than this (squared) from a centre is clear of it
     blocked = np.zeros(cos_ang.shape)
     for c in range(cos_ang.shape[0]):
         for k in range(cos_ang.shape[1]):
             least = np.inf
-            for t in range(n_t):
-                x = centre[t, 0] + radius * cos_ang[c, k]
-                y = centre[t, 1] + radius * sin_ang[c, k]
-                for m in range(n_m):
-                    if near[m]:
-                        gap = np.hypot(x - tracks[t, m, 0], y - tracks[t, m, 1]) - radii[m]
-                        least = min(least, gap)
+            for p in range(n_pairs):
+                t, m = pairs[p, 0], pairs[p, 1]
+                dx = centre[t, 0] + radius * cos_ang[c, k] - tracks[t, m, 0]
+                dy = centre[t, 1] + radius * sin_ang[c, k] - tracks[t, m, 1]
+                if dx * dx + dy * dy < reach2[m]:
+                    least = min(least, np.hypot(dx, dy) - radii[m])
             blocked[c, k] = max(clearance - least, 0.0)
     return blocked
