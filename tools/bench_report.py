@@ -124,6 +124,11 @@ def _ms(mean, std) -> str:
     return "-" if mean is None else f"{mean:.1f}±{std:.1f}"
 
 
+def turns(rows: list[dict]) -> bool:
+    """Whether any of these rows' episodes ended on a turned ring (rows written before the field: fixed)."""
+    return any("turned" in r.get("capture_criterion", "fixed") for r in rows)
+
+
 def table(rows: list[dict]) -> str:
     """The paper's tables with ours beside them: success for every kind, time and distance for moving."""
     out = []
@@ -136,7 +141,7 @@ def table(rows: list[dict]) -> str:
         n_eps = sorted({r["episodes"] for r in sub})
         n_agents = sorted({r["agents"] for r in sub})
         head = f"{kind}: {'/'.join(map(str, n_eps))} episodes per cell, {'/'.join(map(str, n_agents))} agents, min_gap {sub[0]['min_gap']}"
-        turning = [m for m in methods if any("turned" in r.get("capture_criterion", "fixed") for r in sub if r["method"] == m)]
+        turning = [m for m in methods if turns([r for r in sub if r["method"] == m])]
         for method in turning:
             head += (f"; {method.upper()}'s ring may turn (ring_turn): its lines are its turned ring's, the one its"
                      " episodes end on (eq. 9's fixed slots, which it does not aim at, are in the JSON)")
@@ -209,7 +214,7 @@ def plot_rows(rows: list[dict], folder: str) -> list[str]:
                 continue
             xs = [r["obstacles"] for r in rs]
             c = colors[method]
-            ring = ", turned ring" if any("turned" in r.get("capture_criterion", "fixed") for r in rs) else ""
+            ring = ", turned ring" if turns(rs) else ""
             a1.plot(xs, [100 * r["success_rate"] for r in rs], "o-", color=c, label=f"{method.upper()}{ring} (ours)")
             a1.plot(xs, [100 * r["clean_success_rate"] for r in rs], "s:", color=c, label=f"{method.upper()}{ring} clean (ours)")
             for key, fmt, what in (("capture_time", "o-", "all in the ring"), ("capture_time_first_entry", "s:", "first entry")):

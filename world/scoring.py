@@ -89,7 +89,8 @@ class Scorer:
             self.collisions += 1
             self.collision_log.append((w.time, *event))
         self._touching = touching
-        ok = ring_membership(w)
+        per_turn = slot_members(pos, w.target_position, w.ring, self._thetas(w, n))  # turn 0: eq. 9's slots
+        ok = per_turn[:, 0]
         for i, a in enumerate(ids):
             if ok[i] and a not in self.agent_capture_times:
                 self.agent_capture_times[a] = w.time
@@ -100,26 +101,22 @@ class Scorer:
             self.in_turned_ring_now = self.in_ring_now or turned_ring_membership(w)
         if self.capture_time_turning is None and self.in_turned_ring_now:
             self.capture_time_turning = w.time
-        self._turned_entries(w, ids)
+        self._turned_entries(per_turn, ids, w.time)
         if (self.collisions_by_turning is None and self.capture_time_turning is not None
                 and w.time - self.capture_time_turning >= self.hold - 1e-9):
             self.collisions_by_turning = self.collisions
 
-    def _turned_entries(self, w: WorldState, ids: list[int]) -> None:
-        n = len(ids)
-        if n != self._turned_n:  # a new ring spacing: the old turns mean nothing for it
-            self._turned_entry, self._turned_n = {}, n
-        if n == 0:
-            return
-        ok = turned_slot_membership(w, self._thetas(w, n))
+    def _turned_entries(self, per_turn: np.ndarray, ids: list[int], time: float) -> None:
+        if len(ids) != self._turned_n:  # a new ring spacing: the old turns mean nothing for it
+            self._turned_entry, self._turned_n = {}, len(ids)
         for i, a in enumerate(ids):
-            first = self._turned_entry.setdefault(a, np.full(ok.shape[1], math.inf))
-            first[ok[i] & ~np.isfinite(first)] = w.time
+            first = self._turned_entry.setdefault(a, np.full(per_turn.shape[1], math.inf))
+            first[per_turn[i] & ~np.isfinite(first)] = time
 
     @staticmethod
     def _thetas(w: WorldState, n: int) -> np.ndarray:
-        spacing = 2 * math.pi / n
-        return np.arange(0.0, spacing, w.ring.eps_phi / THETA_STEPS)
+        """The turns tried, from 0 (eq. 9's slots) to a slot spacing."""
+        return np.arange(0.0, 2 * math.pi / max(n, 1), w.ring.eps_phi / THETA_STEPS)
 
     def turned_entries(self) -> dict[int, float]:
         """Each hunting agent's first time in its slot of the best turn of the ring: the turn most agents have
@@ -188,31 +185,21 @@ def ring_membership(w: WorldState) -> np.ndarray:
 
 def members(positions: np.ndarray, target: np.ndarray, ring) -> np.ndarray:
     """`ring_membership` for agent positions (N, 2) about a target (2,) and a Ring."""
+    return slot_members(positions, target, ring, np.zeros(1))[:, 0]
+
+
+def slot_members(positions: np.ndarray, target: np.ndarray, ring, thetas: np.ndarray) -> np.ndarray:
+    """(N, len(thetas)): agent i within the ring tolerances of a slot theta + k 2 pi / N that no other agent
+    shares, for each turn theta of the ring (theta 0: eq. 9's slots)."""
     n = len(positions)
     if n == 0:
-        return np.zeros(0, dtype=bool)
+        return np.zeros((0, len(thetas)), dtype=bool)
     d = positions - target
-    r = np.hypot(d[:, 0], d[:, 1])
-    phi = np.arctan2(d[:, 1], d[:, 0])
-    spacing = 2 * math.pi / n
-    slot = np.round(phi / spacing).astype(np.int64)
-    off = np.abs(phi - slot * spacing)
-    ok = (np.abs(r - ring.radius) <= ring.eps_r) & (off <= ring.eps_phi)
-    slot %= n
-    counts = np.bincount(slot[ok], minlength=n)
-    return ok & (counts[slot] == 1)
-
-
-def turned_slot_membership(w: WorldState, thetas: np.ndarray) -> np.ndarray:
-    """(N, len(thetas)): agent i within the ring tolerances of a slot theta + k 2 pi / N that no other agent
-    shares, for each theta: `members` for every turn of the ring at once."""
-    n = len(w.agent_ids)
-    d = w.agent_states[:, 0:2] - w.target_position
-    near = np.abs(np.hypot(d[:, 0], d[:, 1]) - w.ring.radius) <= w.ring.eps_r  # (N,)
+    near = np.abs(np.hypot(d[:, 0], d[:, 1]) - ring.radius) <= ring.eps_r  # (N,)
     rel = np.arctan2(d[:, 1], d[:, 0])[:, None] - thetas[None]  # (N, T)
     spacing = 2 * math.pi / n
     slot = np.round(rel / spacing)
-    ok = near[:, None] & (np.abs(rel - slot * spacing) <= w.ring.eps_phi)
+    ok = near[:, None] & (np.abs(rel - slot * spacing) <= ring.eps_phi)
     slot = (slot.astype(np.int64) % n) + n * np.arange(len(thetas))[None]  # one slot number per (turn, slot)
     counts = np.bincount(slot[ok], minlength=n * len(thetas))
     return ok & (counts[slot] == 1)
