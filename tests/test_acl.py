@@ -185,6 +185,7 @@ def test_a_whole_hunt_runs_through_the_access_controlled_router(tmp_path):
     summary = json.loads(world.stdout.strip().splitlines()[-1])
     code, ref, _ = _inprocess("--agents", "2", "--obstacles", "5", "--seed", "3")
     assert summary["captured"] and summary["capture_time"] == ref["capture_time"] and summary["path_length"] == ref["path_length"]
+    assert summary["capture_criterion"] == ref["capture_criterion"] == "turned"  # the world read it from the hellos
 
 
 def _inprocess(*flags):

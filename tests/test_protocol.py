@@ -456,16 +456,18 @@ def test_a_hover_of_an_earlier_episode_that_comes_before_its_agents_token_is_lat
 # --- the real processes ------------------------------------------------------------------------------------
 
 def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fresh_one(tmp_path):
-    """Probe 1 end to end: one coordinator and five agents, four worlds one after the other (lockstep)."""
+    """Probe 1 end to end: one coordinator and five agents, four worlds one after the other (lockstep). The
+    agents fly the paper's fixed slots; each world, told nothing, learns that from their hellos."""
     tag = prefix()
     ep = f"unixsock-stream/{tmp_path}/r.sock"
     r = router(ep)
     flags = ["--mode", "client", "--connect", ep, "--no-multicast-scouting", "--prefix", tag]
     scenario = ["--obstacles", "10", "--seed", "0"]
     procs = [subprocess.Popen(HUNT + ["coordinator", "--lockstep", *flags], cwd=ROOT)]
-    procs += [subprocess.Popen(HUNT + ["agent", "--id", str(i), "--lockstep", *flags], cwd=ROOT) for i in range(5)]
+    fixed = ["--param", "ring_turn=false"]
+    procs += [subprocess.Popen(HUNT + ["agent", "--id", str(i), "--lockstep", *flags, *fixed], cwd=ROOT) for i in range(5)]
     try:
-        code, ref, err = hunt("sim", "--inprocess", "--json", *scenario)
+        code, ref, err = hunt("sim", "--inprocess", "--json", *scenario, *fixed)
         assert code == 0, err
         episodes = []
         for _ in range(4):
@@ -479,6 +481,7 @@ def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fres
             p.wait(timeout=20)
         r.close()
     assert len({e["episode"] for e in episodes}) == 4
+    assert ref["capture_criterion"] == "fixed"
     for got in episodes:
         assert {k: got[k] for k in SAME} == {k: ref[k] for k in SAME}
         assert got["mode_share"].get("plan", 0) > 0 and got["resent_states"] == 0 and got["refused"] == []

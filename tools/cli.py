@@ -105,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--scenario-file", metavar="F", help="TOML scenario (overrides the generator flags)")
     world.add_argument("--lockstep", action="store_true", help="advance only when every hunting agent answered")
     world.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
-    world.add_argument("--capture", choices=("fixed", "turned"), default="turned",
-                       help="what ends the episode: the ring turned by any one angle (the agents' default, ring_turn), or eq. 9's fixed slots (agents with ring_turn=false)")
+    world.add_argument("--capture", choices=("auto", "fixed", "turned"), default="auto",
+                       help="what ends the episode: 'auto' (default) the ring the agents fly, from their hellos' ring_turn; "
+                            "'turned' the ring turned by any one angle; 'fixed' eq. 9's fixed slots")
     world.add_argument("--time-limit", type=float, default=None, metavar="SECONDS", help="override the scenario's limit")
     world.add_argument("--dt", type=float, default=0.1, metavar="SECONDS", help="control period (default 0.1)")
     world.add_argument("--alpha", type=float, default=5.5759, help="drone model constant (default 5.5759)")

@@ -45,6 +45,8 @@ from world.source import WorldSource
 from world.wire import WAIT, MessageError, Waiting
 
 log = logging.getLogger("hunt")
+HELLO_WAIT = 5.0  # s after the agents' tokens a world with `--capture auto` waits for their hellos
+CAPTURE = {"auto": None, "turned": True, "fixed": False}  # --capture: None reads it from the agents' hellos
 GIVE_UP_AFTER = 3  # lockstep: ticks without an answer from a live agent before the episode is abandoned
 RESEND_AFTER = 0.5  # s: lockstep, a state still unanswered is published again (an answer or an op was lost)
 
@@ -60,13 +62,14 @@ def not_member(sp: Setpoint) -> str:
 class WorldProcess(Shell):
     def __init__(self, session, keys: Keys, source: WorldSource, lockstep: bool, hold: float,
                  time_limit: float | None, hold_silent: float = 0.3, answer_timeout: float = 10.0,
-                 episode: int | None = None, resend_after: float = RESEND_AFTER, turning: bool = False) -> None:
+                 episode: int | None = None, resend_after: float = RESEND_AFTER, turning: bool | None = False) -> None:
         self.session, self.keys, self.source = session, keys, source
         self.scenario = scenario = source.scenario
         self.lockstep, self.hold_silent, self.answer_timeout, self.resend_after = lockstep, hold_silent, answer_timeout, resend_after
         self.episode = incarnation() if episode is None else episode
         self.dt = source.dt
-        self.referee = Referee(scenario, "mpc", hold, time_limit, turning)
+        self.referee = Referee(scenario, "mpc", hold, time_limit, bool(turning))
+        self.criterion_from_hellos = turning is None  # the ring the agents fly (their ring_turn) ends the episode
         self.drops = DropCounter(keys)
         self.events: queue.Queue = queue.Queue()
         self.agents, self.coordinators, self.worlds = Roster(), Roster(), Roster()
@@ -175,6 +178,7 @@ class WorldProcess(Shell):
             why = self.agents.hello(msg)
             if why not in (None, WAIT):
                 self.drops.drop(key, why)
+            self._lock.notify_all()
             return why
         if kind == "setpoint":
             if self.agents.accepted(msg.agent_id, msg.incarnation):
@@ -264,8 +268,25 @@ class WorldProcess(Shell):
             else:
                 return False
         with self._lock:
-            return self._lock.wait_for(lambda: stopper.stopped or set(ids) <= set(self.agents.names()),
-                                       timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
+            there = self._lock.wait_for(lambda: stopper.stopped or set(ids) <= set(self.agents.names()),
+                                        timeout=max(0.0, deadline - time.monotonic())) and not stopper.stopped
+            if there and self.criterion_from_hellos:
+                self._lock.wait_for(lambda: stopper.stopped or self._swarm_ring_turn() is not None,
+                                    timeout=max(0.0, min(HELLO_WAIT, deadline - time.monotonic())))
+                turning = self._swarm_ring_turn()
+                if turning is None:
+                    log.warning("no agent's hello in %.0f s: the episode ends on the turned ring (agents with "
+                                "ring_turn=false need --capture fixed)", HELLO_WAIT)
+                self.referee.judge_on(turning is not False)
+            return there and not stopper.stopped
+
+    def _swarm_ring_turn(self) -> bool | None:
+        """(Under the lock.) The `ring_turn` the swarm's hellos say (the accepted agents share every parameter)."""
+        for name in sorted(self.agents.accepted_names(), key=str):
+            h = self.agents.hello_of(name)
+            if h is not None:
+                return bool(h.params.get("ring_turn", True))
+        return None
 
     def _membership(self, world_time: float) -> bool:
         """Apply the liveliness and radio changes that came; True if the set of drones or hunters changed."""
@@ -470,7 +491,7 @@ def run(args, scenario: Scenario | None) -> int:
         time_limit = args.time_limit if args.time_limit is not None else (None if args.source == "sim" else 600.0)
         try:
             with open_session(args) as session, WorldProcess(session, keys, source, args.lockstep, args.hold, time_limit,
-                                                                        turning=args.capture == "turned") as proc:
+                                                                        turning=CAPTURE[args.capture]) as proc:
                 extra = [keys.alive_coordinators] if args.wait_coordinator else []
                 if not proc.wait_for_agents(ids, stopper, args.start_timeout, extra):
                     if stopper.stopped:

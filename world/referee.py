@@ -27,6 +27,10 @@ class Referee:
         self.over = False
         self.last_time = 0.0
 
+    def judge_on(self, turning: bool) -> None:
+        """What ends the episode, set before its first tick: a world learns it from the agents' hellos."""
+        self.turning = self.scorer.turning = turning
+
     def start(self, world: WorldState) -> None:
         self.scorer.update(world)
         self.last_time = world.time
