@@ -453,6 +453,30 @@ def test_a_hover_of_an_earlier_episode_that_comes_before_its_agents_token_is_lat
         assert wait_until(lambda: proc.drops.count == 1, 5.0) and proc.late == late
 
 
+def test_a_world_told_nothing_ends_the_episode_on_the_ring_the_agents_hellos_say(net, monkeypatch, caplog):
+    """`--capture auto`: the criterion is the accepted agents' `ring_turn`; with no hello, the turned ring and
+    one warning line."""
+    import world.process as wp
+
+    monkeypatch.setattr(wp, "HELLO_WAIT", 0.5)
+    keys = Keys(prefix())
+    agent = net()
+    for ring_turn, said in ((False, True), (True, True), (False, False)):
+        hello = Hello(0, 7, "test", flat_fields(Params(ring_turn=ring_turn)))
+        sim = Simulator(generate("static", 0, 1, 0))
+        with wp.WorldProcess(net(), keys, sim, lockstep=True, hold=0.0, time_limit=1.0, turning=None) as proc:
+            assert proc.referee.turning is False  # not judged yet
+            token = agent.liveliness().declare_token(keys.alive_agent(0, 7, hello.fingerprint))
+            if said:
+                assert wait_until(lambda: agent.put(keys.hello(0), hello.pack()) or proc.agents.hello_of(0), 5.0)
+            caplog.clear()
+            assert proc.wait_for_agents([0], Stop(), 10.0)
+            token.undeclare()
+        assert proc.referee.turning is (ring_turn if said else True)
+        assert proc.referee.scorer.turning is proc.referee.turning
+        assert ("no agent's hello" in caplog.text) is not said
+
+
 # --- the real processes ------------------------------------------------------------------------------------
 
 def test_a_world_restarted_three_times_plans_and_captures_each_episode_as_a_fresh_one(tmp_path):
