@@ -446,9 +446,7 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
             if margins[pick] > escape_margin(scene, row, best) + gain:
                 answer, status, margin = inputs[pick], "escaping", float(margins[pick])
         if not np.isfinite(margin):
-            centers, need = surroundings(scene, row)
-            trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (best - ub)
-            margin = trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
+            margin = braking_margin(scene, row, best)
         guesses = [np.tile(answer, (EVASION_SEGMENTS, 1))]
         if plan_held is not None:
             guesses.insert(0, np.asarray(plan_held))
@@ -641,6 +639,14 @@ def surroundings(scene: SafetyScene, row: int) -> tuple[np.ndarray, np.ndarray]:
                scene.base[others, :-1].transpose(1, 0, 2)]
     need = [scene.moving_radii + own, scene.static_radii + own, scene.radii[others] + own]
     return np.concatenate(centers, axis=1), np.concatenate(need)
+
+
+def braking_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:
+    """`trajectory_margin` of flying u for one period, then braking: its least clearance from everything
+    `surroundings` names and the walls."""
+    centers, need = surroundings(scene, row)
+    trajectory = scene.base[row, :-1] + scene.m[:-1, None] * (u - scene.u_brake[row])
+    return trajectory_margin(trajectory, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
 
 
 def trajectory_margin(points: np.ndarray, centers: np.ndarray, need: np.ndarray, arena: tuple[float, float],

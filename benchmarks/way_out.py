@@ -86,12 +86,7 @@ def trace(kind: str, obstacles: int, seed: int, agent: int, at: float, before: f
     def safe_input(u_nominal, scene, row, modes=None):
         calls[row] = {"evasion": None}
         u, status = layer_input(u_nominal, scene, row, modes)
-        if status == "evading":
-            flown = calls[row]["evasion"]
-        else:  # u for a period, then braking
-            centers, need = safety.surroundings(scene, row)
-            path = scene.base[row, :-1] + scene.m[:-1, None] * (u - scene.u_brake[row])
-            flown = safety.trajectory_margin(path, centers, need, scene.arena, scene.radii[row] + scene.params.safety_gap)
+        flown = calls[row]["evasion"] if status == "evading" else safety.braking_margin(scene, row, u)
         calls[row].update(scene=scene, status=status, flown=float(flown))
         return u, status
 
