@@ -366,29 +366,55 @@ class Hunter:
 
     def act(self, world: WorldState, intent: Intent, table: SlotTable) -> Action:
         """Steps 11-16 for this agent: a planner plans in its turn on a planning tick (`plan_every`), flies that
-        plan on the ticks in between, and tracks it; then the beta term, the safety layer, the setpoint; the
-        agent's part of the round ends (`table.done`)."""
-        mode, u, p = intent.mode, intent.u, self.params
-        state = world.agent_states[intent.row]
-        path, held, self._held = None, self._held, None
-        if mode == "plan":
+        plan on the ticks in between, and tracks it; the agent's part of the round ends (`table.done`); then the
+        beta term, the safety layer, the setpoint. With `plan_ahead` the setpoint comes first (`fly`) and the
+        round after it (`plan_round`): a plan is flown from the tick after the round that made it."""
+        if self.params.plan_ahead:
+            action = self.fly(world, intent)
+            self.plan_round(world, intent, table)
+            return action
+        self.plan_round(world, intent, table)
+        return self._steer(world, intent, self._held if intent.mode == "plan" else None)
+
+    def fly(self, world: WorldState, intent: Intent) -> Action:
+        """`plan_ahead`: this tick's setpoint, a planner flying the plan an earlier round made (up to
+        `plan_every` ticks old; none: the encirclement law, as on the tick before it planned). It never waits
+        for the reservation table; `plan_round` follows."""
+        held = self._held
+        fresh = held is not None and 0 < world.tick - held[0] <= self.params.plan_every
+        return self._steer(world, intent, held if intent.mode == "plan" and fresh else None)
+
+    def plan_round(self, world: WorldState, intent: Intent, table: SlotTable) -> None:
+        """This agent's part of the planning round: a planner on a planning tick plans in its turn and books its
+        path (kept in `_held`); between planning ticks it keeps the plan it has. Then `table.done`."""
+        held, self._held, p = self._held, None, self.params
+        if intent.mode == "plan":
             if held is not None and world.tick % p.plan_every and 0 < world.tick - held[0] < p.plan_every:
-                path = held[1]  # between planning ticks: the plan made on the last one, flown on
-                self._held = held
+                self._held = held  # between planning ticks: the plan made on the last one, flown on
             else:
                 path = self._plan(world, intent, table)
+                state = world.agent_states[intent.row]
                 self._held = None if path is None else (int(world.tick), path, state[2:4].copy())
-            steps = world.tick - self._held[0] if self._held is not None else 0
-            if path is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
-                mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
-            elif p.tracker == "horizon":
-                cells = hold_at_first_reversal(path) if p.hold_reversal else path
-                u = limit_one(horizon_input(state, cells, p.dt, p.dt_plan, p.alpha, p.tracking, steps), state, p.drone)
-            else:
-                v0 = self._held[2] if p.spline_start == "velocity" else None
-                ref, jerk = spline_reference(path, p.dt_plan, steps * p.dt, v0)
-                u = limit_one(tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha), state, p.drone)
         table.done(world.tick, self.agent_id, intent.priority)
+
+    def _steer(self, world: WorldState, intent: Intent, flown: tuple | None) -> Action:
+        """The input from the mode (a planner tracks its `flown` plan: (tick made, cells, velocity then)), the
+        beta term and the safety layer, as a setpoint."""
+        mode, u, p = intent.mode, intent.u, self.params
+        state = world.agent_states[intent.row]
+        path = None
+        if mode == "plan":
+            if flown is None:  # no plan (walled in in the grid): encircle; beta and the safety layer still guard
+                mode, u = "encircle", self._encircle(world, intent.forecast, intent.row)
+            else:
+                path, steps = flown[1], world.tick - flown[0]
+                if p.tracker == "horizon":
+                    cells = hold_at_first_reversal(path) if p.hold_reversal else path
+                    u = limit_one(horizon_input(state, cells, p.dt, p.dt_plan, p.alpha, p.tracking, steps), state, p.drone)
+                else:
+                    v0 = flown[2] if p.spline_start == "velocity" else None
+                    ref, jerk = spline_reference(path, p.dt_plan, steps * p.dt, v0)
+                    u = limit_one(tracking_input(state, ref, jerk, tracking_gain(p.tracking, p.dt, p.alpha), p.alpha), state, p.drone)
         if intent.u_beta is not None:
             u = limit_one(u + intent.u_beta, state, p.drone)
             mode = "beta"

@@ -372,20 +372,33 @@ class AgentProcess(Shell):
         self.table.begin(world.episode, world.tick)
         if self.coordinator_alive and not planning:  # nobody waits for an agent that will not plan
             self.table.done(world.tick, self.agent_id, (ENCIRCLE_CLASS, self.agent_id))
-        action = self.hunter.act(world, self.hunter.prepare(world, planning=planning), self.table if planning else NoTable())
+        intent, table = self.hunter.prepare(world, planning=planning), self.table if planning else NoTable()
+        # plan_ahead: the setpoint flies an earlier round's plan, so in real time it goes out before this round
+        # (lockstep sends it after, as the world's next tick must not start before the round is over)
+        early = self.params.plan_ahead and not self.lockstep
+        if self.params.plan_ahead:
+            action = self.hunter.fly(world, intent)
+            if early:
+                self._send(world, action)
+            self.hunter.plan_round(world, intent, table)
+        else:
+            action = self.hunter.act(world, intent, table)
         if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
             # The table came too late to be useful: no planning for a while (beta and the safety layer guard);
             # this tick's input is the encirclement law's, not a stop.
             self.no_planning_until = time.monotonic() + PLANNING_BACKOFF
-            if self.table.failed:
+            if self.table.failed and not self.params.plan_ahead:
                 action = self.hunter.act(world, self.hunter.prepare(world, planning=False), NoTable())
-        sp = replace(action.setpoint, episode=world.episode, incarnation=self.me)
-        data = sp.pack()
-        self._answered = ((world.episode, world.tick), data)
-        self._pub.put(data)
-        self._status.put(Status(self.agent_id, world.tick, sp.mode, action.phi_d, tuple(map(tuple, action.path)),
+        if not early:
+            self._send(world, action)
+        self._status.put(Status(self.agent_id, world.tick, action.setpoint.mode, action.phi_d, tuple(map(tuple, action.path)),
                                 round((time.perf_counter() - started) * 1e3, 3), world.episode, self.me,
                                 self.drops.snapshot()).pack())
+
+    def _send(self, world: WorldState, action) -> None:
+        data = replace(action.setpoint, episode=world.episode, incarnation=self.me).pack()
+        self._answered = ((world.episode, world.tick), data)
+        self._pub.put(data)
 
     def report(self) -> None:
         if self.timing:

@@ -57,7 +57,7 @@ def run_swarm(*args: str, timeout: float = 240) -> dict:
     return summary
 
 
-@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=1"),
+@pytest.mark.parametrize("scenario", [("static", "20", "0"), ("moving", "10", "1"), ("moving", "10", "1", "plan_every=1", "plan_ahead=true"),
                                       ("moving", "20", "37001", "ring_turn=false")])
 def test_lockstep_equals_inprocess(scenario):
     kind, m, seed, *params = scenario

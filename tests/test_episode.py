@@ -145,6 +145,23 @@ def test_a_planner_the_grid_walls_in_encircles_instead_of_braking_in_place(monke
     assert pitch > 5.0  # towards the slot at full tilt, where braking from rest would give none
 
 
+@pytest.mark.parametrize("plan_ahead", [True, False])
+def test_with_plan_ahead_a_plan_is_flown_from_the_tick_after_the_round_that_made_it(plan_ahead):
+    # in real time a planner's setpoint then never waits for its turn (tests/test_protocol.py)
+    target, states = np.array([7.5, 7.5]), np.zeros((1, 6))
+    states[0, 0:2] = (3.0, 7.5)
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       np.array([[5.0, 7.5]]), np.zeros((1, 2)), np.array([0.5]), np.arange(1), states, np.full(1, 0.2))
+    hunter, table = Hunter(0, Params(plan_ahead=plan_ahead)), ReservationTable()
+    first = hunter.act(world, hunter.prepare(world), table)
+    booked, = table.claims(0)  # it planned in this round either way
+    assert first.setpoint.mode == ("encircle" if plan_ahead else "plan")  # plan_ahead: no plan made before it
+    later = replace(world, tick=1, time=0.1)
+    second = hunter.act(later, hunter.prepare(later), ReservationTable())
+    assert second.setpoint.mode == "plan" and np.array_equal(second.path, hunter.cache.get(
+        world, hunter.assignment(world), hunter.params).grid.center(booked.cells))  # the plan booked at tick 0
+
+
 def test_an_agent_whose_speed_estimate_is_beyond_the_envelope_never_sends_more_than_the_attitude_limit():
     # a mocap pose after an occlusion can make the velocity estimate jump: braking -k v from 2.6 m/s asks for
     # 3.6 m/s^2, the QP's polygon grows to hold it, and the setpoint is that answer scaled to 15 deg combined
@@ -295,8 +312,8 @@ def test_a_silent_drone_does_what_the_firmware_does_and_a_held_one_brakes_no_har
     assert abs(held[-1]) < 0.1 and np.max(-np.diff(held)) / sim.dt < max_acceleration()  # braked, within the limit
 
 
-@pytest.mark.parametrize("every", [1, 2])
-def test_a_planner_plans_on_planning_ticks_only_and_flies_its_plan_in_between(monkeypatch, every):
+@pytest.mark.parametrize("every, ahead", [(1, False), (2, False), (2, True)])
+def test_a_planner_plans_on_planning_ticks_only_and_flies_its_plan_in_between(monkeypatch, every, ahead):
     turns, planning = [], []
     asked = ReservationTable.turn
 
@@ -309,7 +326,7 @@ def test_a_planner_plans_on_planning_ticks_only_and_flies_its_plan_in_between(mo
             planning.append((int(world.tick), int(intent.priority[1]), action.path.copy()))
 
     monkeypatch.setattr(ReservationTable, "turn", turn)
-    run_mpc(sc.generate("moving", 30, 5, 3), Params().with_overrides({"plan_every": every}), time_limit=15.0,
+    run_mpc(sc.generate("moving", 30, 5, 3), Params().with_overrides({"plan_every": every, "plan_ahead": ahead}), time_limit=15.0,
             observe=observe)
     planned = {(tick, a) for tick, a in turns}
     ticks = {(tick, a): path for tick, a, path in planning}
@@ -318,4 +335,5 @@ def test_a_planner_plans_on_planning_ticks_only_and_flies_its_plan_in_between(mo
     for tick, a in on:
         fresh = tick % every == 0
         assert ((tick, a) in planned) == fresh
-        assert fresh or np.array_equal(ticks[tick, a], ticks[tick - 1, a])  # the plan made a tick ago, flown on
+        new = (tick - int(ahead)) % every == 0  # plan_ahead: a plan is flown from the tick after it was made
+        assert new or np.array_equal(ticks[tick, a], ticks[tick - 1, a])  # the plan made a tick ago, flown on

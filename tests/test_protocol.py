@@ -337,12 +337,12 @@ def test_a_second_agent_with_a_live_id_refuses_itself_within_a_second(net):
         token.undeclare()
 
 
-def agent_rig(net, **kw):
+def agent_rig(net, params: Params = Params(), **kw):
     from agent.process import AgentProcess
 
     keys = Keys(prefix())
     s = net()
-    proc = AgentProcess(net(), keys, 0, Params(), stale_after=0.5, query_timeout=0.08, **kw)
+    proc = AgentProcess(net(), keys, 0, params, stale_after=0.5, query_timeout=0.08, **kw)
     stop = Stop()
     thread = threading.Thread(target=proc.run, args=(stop,), daemon=True)
     thread.start()
@@ -398,6 +398,49 @@ def test_a_backing_off_agent_says_done_at_once(net):
         for t in (c, w):
             t.undeclare()
     finally:
+        close()
+
+
+def planning_state(episode: int) -> WorldState:
+    """Tick 0 of a generated static arena in which agent 0 plans."""
+    from agent.hunter import Hunter
+
+    for seed in range(50):
+        world = replace(Simulator(generate("static", 30, 3, seed)).state(), episode=episode)
+        if Hunter(0).prepare(world).mode == "plan":
+            return world
+    raise AssertionError("no arena in which agent 0 plans at once")
+
+
+@pytest.mark.parametrize("plan_ahead", [True, False])
+def test_a_planners_setpoint_does_not_wait_for_its_turn(net, plan_ahead):
+    """plan_ahead: a real-time planner flies an earlier round's plan, so its setpoint goes out before it asks
+    for its turn; a slow coordinator delays its next plan, not its drone. Without it the setpoint follows the
+    turn's answer."""
+    keys, s, proc, heard, close = agent_rig(net, Params().with_overrides({"plan_ahead": plan_ahead}))
+    answered: list = []
+
+    def answer(query):
+        time.sleep(0.04)  # a slow coordinator, within the agent's 80 ms
+        answered.append(time.monotonic())
+        op = ClaimOp.unpack(query.payload.to_bytes())
+        query.reply(query.key_expr, Grant(op.round, True, (), ((0, 1), (0, 2), (1, 0)), op.episode, 5).pack())
+
+    queryable = s.declare_queryable(keys.turn(0), answer)
+    heard_at: list = []
+    timed = s.declare_subscriber(keys.setpoint(0), lambda smp: heard_at.append(time.monotonic()))
+    tokens = [s.liveliness().declare_token(keys.alive_coordinator(5)), s.liveliness().declare_token(keys.alive_world(1))]
+    try:
+        assert wait_until(lambda: proc.coordinator_alive)
+        s.put(keys.world_state, planning_state(1).pack())
+        assert wait_until(lambda: heard_at and answered and any(m.get("op") == "done" for m in heard))
+        assert (heard_at[0] < answered[0]) == plan_ahead
+        assert [m["op"] for m in heard if m["schema"] == "hunt.claim/2"] == ["claim", "done"]  # it planned, and booked
+    finally:
+        for t in tokens:
+            t.undeclare()
+        timed.undeclare()
+        queryable.undeclare()
         close()
 
 

@@ -57,6 +57,8 @@ def agent(m) -> None:
     m.RemoteTable.done = table_done
     timed(hunter.Hunter, "prepare", "prepare", lambda self, a, out: (self.agent_id, a[0].tick, out.mode))
     timed(hunter.Hunter, "act", "act", lambda self, a, out: (self.agent_id, a[0].tick))
+    if hasattr(hunter.Hunter, "fly"):  # plan_ahead: the setpoint's own stage; the round comes after it
+        timed(hunter.Hunter, "fly", "act", lambda self, a, out: (self.agent_id, a[0].tick))
     timed(messages.Setpoint, "pack", "setpoint", lambda self, a, out: (self.agent_id, self.tick))
 
 
