@@ -374,7 +374,7 @@ class Hunter:
             self.plan_round(world, intent, table)
             return action
         self.plan_round(world, intent, table)
-        return self._steer(world, intent, self._held if intent.mode == "plan" else None)
+        return self._steer(world, intent, self._held)
 
     def fly(self, world: WorldState, intent: Intent) -> Action:
         """`plan_ahead`: this tick's setpoint, a planner flying the plan an earlier round made (up to
@@ -382,7 +382,7 @@ class Hunter:
         for the reservation table; `plan_round` follows."""
         held = self._held
         fresh = held is not None and 0 < world.tick - held[0] <= self.params.plan_every
-        return self._steer(world, intent, held if intent.mode == "plan" and fresh else None)
+        return self._steer(world, intent, held if fresh else None)
 
     def plan_round(self, world: WorldState, intent: Intent, table: SlotTable) -> None:
         """This agent's part of the planning round: a planner on a planning tick plans in its turn and books its
@@ -398,8 +398,8 @@ class Hunter:
         table.done(world.tick, self.agent_id, intent.priority)
 
     def _steer(self, world: WorldState, intent: Intent, flown: tuple | None) -> Action:
-        """The input from the mode (a planner tracks its `flown` plan: (tick made, cells, velocity then)), the
-        beta term and the safety layer, as a setpoint."""
+        """The input from the mode (a planner tracks its `flown` plan: (tick made, cells, velocity then); other
+        modes ignore it), the beta term and the safety layer, as a setpoint."""
         mode, u, p = intent.mode, intent.u, self.params
         state = world.agent_states[intent.row]
         path = None
