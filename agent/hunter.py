@@ -374,27 +374,40 @@ class Hunter:
             self.plan_round(world, intent, table)
             return action
         self.plan_round(world, intent, table)
-        return self._steer(world, intent, self._held)
+        return self.steer(world, intent)
 
-    def fly(self, world: WorldState, intent: Intent) -> Action:
-        """`plan_ahead`: this tick's setpoint, a planner flying the plan an earlier round made (up to
-        `plan_every` ticks old; none: the encirclement law, as on the tick before it planned). It never waits
-        for the reservation table; `plan_round` follows."""
-        held = self._held
+    @property
+    def held(self) -> tuple | None:
+        """The plan this agent holds: (tick made, cells, velocity then), or None."""
+        return self._held
+
+    def fly(self, world: WorldState, intent: Intent, held: tuple | None = None) -> Action:
+        """This tick's setpoint without waiting for the round: a planner flies the plan an earlier round made
+        (`held`, default the one it holds; up to `plan_every` ticks old; none: the encirclement law, as on the
+        tick before it planned). `plan_ahead` calls it before `plan_round`; a real-time agent whose round
+        runs past `setpoint_wait` calls it during the round, with the plan held when the round began."""
+        held = self._held if held is None else held
         fresh = held is not None and 0 < world.tick - held[0] <= self.params.plan_every
         return self._steer(world, intent, held if fresh else None)
 
+    def steer(self, world: WorldState, intent: Intent) -> Action:
+        """This tick's setpoint after this tick's round: a planner flies the plan it holds now."""
+        return self._steer(world, intent, self._held)
+
     def plan_round(self, world: WorldState, intent: Intent, table: SlotTable) -> None:
         """This agent's part of the planning round: a planner on a planning tick plans in its turn and books its
-        path (kept in `_held`); between planning ticks it keeps the plan it has. Then `table.done`."""
-        held, self._held, p = self._held, None, self.params
+        path (kept in `_held`, which holds the earlier plan until then); between planning ticks it keeps the
+        plan it has. Then `table.done`."""
+        held, p = self._held, self.params
+        kept = None
         if intent.mode == "plan":
             if held is not None and world.tick % p.plan_every and 0 < world.tick - held[0] < p.plan_every:
-                self._held = held  # between planning ticks: the plan made on the last one, flown on
+                kept = held  # between planning ticks: the plan made on the last one, flown on
             else:
                 path = self._plan(world, intent, table)
                 state = world.agent_states[intent.row]
-                self._held = None if path is None else (int(world.tick), path, state[2:4].copy())
+                kept = None if path is None else (int(world.tick), path, state[2:4].copy())
+        self._held = kept
         table.done(world.tick, self.agent_id, intent.priority)
 
     def _steer(self, world: WorldState, intent: Intent, flown: tuple | None) -> Action:

@@ -160,6 +160,42 @@ class RemoteTable:
             self.ended = True
 
 
+class LateSetpoint:
+    """A setpoint that does not wait for the round past `at` (perf_counter): then `make()` is sent with
+    `send` from a timer thread, unless `settle` came first. `settle` returns what was sent, or None if nothing
+    was (the caller steers and sends itself); it waits for a setpoint being made, so exactly one goes out."""
+
+    def __init__(self, at: float, make, send) -> None:
+        self._make, self._send = make, send
+        self._lock = threading.Lock()
+        self._settled = False
+        self.action = None
+        self.cpu = 0.0  # s of CPU the late setpoint took
+        self._timer = threading.Timer(max(at - time.perf_counter(), 0.0), self._fire)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _fire(self) -> None:
+        with self._lock:
+            if self._settled:
+                return
+            self._settled = True
+            cpu = time.thread_time()
+            try:
+                action = self._make()
+                self._send(action)
+                self.action = action
+            except Exception as exc:  # the caller then steers and sends: the drone still gets its setpoint
+                log.warning("a late setpoint failed (%s); it waits for the round", exc)
+            self.cpu = time.thread_time() - cpu
+
+    def settle(self):
+        self._timer.cancel()
+        with self._lock:
+            self._settled = True
+            return self.action
+
+
 class NoTable:
     """No coordinator: nothing is claimed, nothing is reserved, no planning."""
 
@@ -203,6 +239,8 @@ class AgentProcess(Shell):
         self.episode_over = False  # the world said the episode ended: hover quietly
         self.timing: list[tuple[float, float, float]] = []  # (wake-up delay, compute, own CPU) per answered tick, s
         self._answered: tuple | None = None  # ((episode, tick), setpoint bytes) of the last answer
+        self.late_setpoints = 0  # real-time planning ticks whose setpoint went out before the round ended
+        self.late_cpu = 0.0  # s of CPU those setpoints took (on the timer's thread)
         self._pub = session.declare_publisher(keys.setpoint(agent_id))
         self._status = session.declare_publisher(keys.status(agent_id))
         liveliness = session.liveliness()
@@ -328,9 +366,10 @@ class AgentProcess(Shell):
                     self.episode, self.episode_over = world.episode, False
                     self.hunter = Hunter(self.agent_id, self.params)
                     self.no_planning_until = 0.0
-                woke, cpu = time.perf_counter(), time.thread_time()
-                self.answer(world)
-                self.timing.append((woke - received, time.perf_counter() - woke, time.thread_time() - cpu))
+                woke, cpu, late_cpu = time.perf_counter(), time.thread_time(), self.late_cpu
+                self.answer(world, received)
+                self.timing.append((woke - received, time.perf_counter() - woke,
+                                    time.thread_time() - cpu + self.late_cpu - late_cpu))
             elif repeat and self._answered is not None and self._answered[0] == done:
                 self._pub.put(self._answered[1])  # the world asked again: our answer (or our done) was lost
                 if self.table.sent_done is not None:
@@ -350,7 +389,8 @@ class AgentProcess(Shell):
             self._logged.add(mark)
             log.warning(message, *args)
 
-    def answer(self, world: WorldState) -> None:
+    def answer(self, world: WorldState, received: float | None = None) -> None:
+        """This agent's setpoint for `world` (which came at perf_counter `received`), and its part of the round."""
         started = time.perf_counter()
         with self._new:
             members = world.agent_ids.tolist()
@@ -381,13 +421,27 @@ class AgentProcess(Shell):
             if early:
                 self._send(world, action)
             self.hunter.plan_round(world, intent, table)
+        elif planning and intent.mode == "plan" and not self.lockstep:
+            # real time: past setpoint_wait the setpoint flies the plan held when the round began, and the
+            # plan this round books is flown from the next tick
+            held = self.hunter.held
+            late = LateSetpoint((received if received is not None else started) + self.params.setpoint_wait,
+                                lambda: self.hunter.fly(world, intent, held), lambda a: self._send(world, a))
+            self.hunter.plan_round(world, intent, table)
+            action = late.settle()
+            early = action is not None
+            self.late_cpu += late.cpu
+            if early:
+                self.late_setpoints += 1
+            else:
+                action = self.hunter.steer(world, intent)
         else:
             action = self.hunter.act(world, intent, table)
         if planning and not self.lockstep and (self.table.failed or self.table.turn_wait > SLOW_TURN):
             # The table came too late to be useful: no planning for a while (beta and the safety layer guard);
             # this tick's input is the encirclement law's, not a stop.
             self.no_planning_until = time.monotonic() + PLANNING_BACKOFF
-            if self.table.failed and not self.params.plan_ahead:
+            if self.table.failed and not early:
                 action = self.hunter.act(world, self.hunter.prepare(world, planning=False), NoTable())
         if not early:
             self._send(world, action)
@@ -404,9 +458,10 @@ class AgentProcess(Shell):
         if self.timing:
             t = np.asarray(self.timing) * 1e3
             log.info("agent %d answered %d ticks: wake-up p50 %.2f ms p99 %.2f ms, compute p50 %.2f ms p99 %.2f ms "
-                     "(own CPU, without waiting for the turn or for a core: p50 %.2f ms p99 %.2f ms), %d messages dropped",
+                     "(own CPU, without waiting for the turn or for a core: p50 %.2f ms p99 %.2f ms), %d messages dropped, "
+                     "%d setpoints sent before the round ended (setpoint_wait)",
                      self.agent_id, len(t), *np.percentile(t[:, 0], [50, 99]), *np.percentile(t[:, 1], [50, 99]),
-                     *np.percentile(t[:, 2], [50, 99]), self.drops.count)
+                     *np.percentile(t[:, 2], [50, 99]), self.drops.count, self.late_setpoints)
 
     def close(self) -> None:
         if self._entities:

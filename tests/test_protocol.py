@@ -412,12 +412,14 @@ def planning_state(episode: int) -> WorldState:
     raise AssertionError("no arena in which agent 0 plans at once")
 
 
-@pytest.mark.parametrize("plan_ahead", [True, False])
-def test_a_planners_setpoint_does_not_wait_for_its_turn(net, plan_ahead):
-    """plan_ahead: a real-time planner flies an earlier round's plan, so its setpoint goes out before it asks
-    for its turn; a slow coordinator delays its next plan, not its drone. Without it the setpoint follows the
-    turn's answer."""
-    keys, s, proc, heard, close = agent_rig(net, Params().with_overrides({"plan_ahead": plan_ahead}))
+@pytest.mark.parametrize("overrides, early", [({"plan_ahead": True}, True), ({}, True), ({"setpoint_wait": 1.0}, False)],
+                         ids=["plan_ahead", "past_setpoint_wait", "within_setpoint_wait"])
+def test_a_planners_setpoint_does_not_wait_for_a_slow_turn(net, overrides, early):
+    """A real-time planner's setpoint does not wait for a turn that comes after `setpoint_wait` (2 ms): it flies
+    the plan held when the round began (none here: the encirclement law), and the plan the round books is
+    flown on the next tick. With plan_ahead it goes out before the turn is asked for. A slow coordinator delays
+    the next plan, not the drone. Waiting longer than the turn takes, the setpoint follows the answer."""
+    keys, s, proc, heard, close = agent_rig(net, Params().with_overrides(overrides))
     answered: list = []
 
     def answer(query):
@@ -432,16 +434,45 @@ def test_a_planners_setpoint_does_not_wait_for_its_turn(net, plan_ahead):
     tokens = [s.liveliness().declare_token(keys.alive_coordinator(5)), s.liveliness().declare_token(keys.alive_world(1))]
     try:
         assert wait_until(lambda: proc.coordinator_alive)
-        s.put(keys.world_state, planning_state(1).pack())
-        assert wait_until(lambda: heard_at and answered and any(m.get("op") == "done" for m in heard))
-        assert (heard_at[0] < answered[0]) == plan_ahead
+        world = planning_state(1)
+        s.put(keys.world_state, world.pack())
+        assert wait_until(lambda: heard_at and answered and any(m.get("op") == "done" for m in heard)
+                          and any(m["schema"] == "hunt.setpoint/2" for m in heard))
+        assert (heard_at[0] < answered[0]) == early
         assert [m["op"] for m in heard if m["schema"] == "hunt.claim/2"] == ["claim", "done"]  # it planned, and booked
+        setpoints = [m for m in heard if m["schema"] == "hunt.setpoint/2"]
+        assert len(setpoints) == 1 and setpoints[0]["mode"] == ("encircle" if early else "plan")
+        assert proc.late_setpoints == (1 if early and "plan_ahead" not in overrides else 0)
+        s.put(keys.world_state, replace(world, tick=1).pack())  # between planning ticks: the booked plan is flown
+        assert wait_until(lambda: any(m["schema"] == "hunt.setpoint/2" and m["tick"] == 1 for m in heard))
+        assert [m["mode"] for m in heard if m["schema"] == "hunt.setpoint/2"] == [setpoints[0]["mode"], "plan"]
+        assert len(answered) == 1
     finally:
         for t in tokens:
             t.undeclare()
         timed.undeclare()
         queryable.undeclare()
         close()
+
+
+def test_a_late_setpoint_goes_out_once():
+    """LateSetpoint: before its time nothing is made and the caller steers; after it, exactly the one made is
+    sent and returned; one that fails to be made leaves the caller to steer, with a warning."""
+    from agent.process import LateSetpoint
+
+    made, sent = [], []
+    early = LateSetpoint(time.perf_counter() + 10.0, lambda: made.append(1) or "late", sent.append)
+    assert early.settle() is None and not made and not sent
+    late = LateSetpoint(time.perf_counter() - 1.0, lambda: "late", sent.append)
+    assert wait_until(lambda: sent)
+    assert late.settle() == "late" and sent == ["late"]
+
+    def broken():
+        raise ValueError("no scene")
+
+    failed = LateSetpoint(time.perf_counter(), broken, sent.append)
+    time.sleep(0.05)
+    assert failed.settle() is None and sent == ["late"]
 
 
 def test_a_lost_answer_costs_a_lockstep_tick_half_a_second_not_ten(net):

@@ -9,6 +9,7 @@ import importlib.abc
 import importlib.util
 import os
 import sys
+import threading
 import time
 
 DIR = os.environ.get("HUNT_TRACE")
@@ -56,9 +57,24 @@ def agent(m) -> None:
         done(self, *a)
     m.RemoteTable.done = table_done
     timed(hunter.Hunter, "prepare", "prepare", lambda self, a, out: (self.agent_id, a[0].tick, out.mode))
-    timed(hunter.Hunter, "act", "act", lambda self, a, out: (self.agent_id, a[0].tick))
-    if hasattr(hunter.Hunter, "fly"):  # plan_ahead: the setpoint's own stage; the round comes after it
-        timed(hunter.Hunter, "fly", "act", lambda self, a, out: (self.agent_id, a[0].tick))
+    # the act stage: act (the round and the setpoint), or on its own the setpoint after the round (steer) or
+    # one that did not wait for it (fly); one record a call from the process, none for act's own calls
+    inside = threading.local()
+    for name in ("act", "steer", "fly"):
+        if hasattr(hunter.Hunter, name):
+            f = getattr(hunter.Hunter, name)
+
+            def wrapper(self, *a, _f=f, **k):
+                if getattr(inside, "on", False):
+                    return _f(self, *a, **k)
+                inside.on = True
+                t, c = ns(), cpu()
+                try:
+                    return _f(self, *a, **k)
+                finally:
+                    inside.on = False
+                    rec("act", self.agent_id, a[0].tick, t, ns(), cpu() - c, pcpu())
+            setattr(hunter.Hunter, name, wrapper)
     timed(messages.Setpoint, "pack", "setpoint", lambda self, a, out: (self.agent_id, self.tick))
 
 
