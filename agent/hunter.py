@@ -66,8 +66,7 @@ class Forecast:
     phi_d: np.ndarray  # (N,) desired angle of each agent row: phi_base, turned with the ring (`ring_turn`)
     law: EncirclementLaw  # at the control period
     law_pred: EncirclementLaw  # at the prediction (layer) period
-    _predicted: np.ndarray | None = field(default=None, repr=False)  # (K + 1, N, 2)
-    _pred_state: np.ndarray | None = field(default=None, repr=False)
+    _predicted: tuple | None = field(default=None, repr=False)  # (positions (K + 1, N, 2), the states at K), set at once
     _cost: np.ndarray | None = field(default=None, repr=False)
     _rescue: np.ndarray | None = field(default=None, repr=False)
     _graph: costgrid.GridGraph | None = field(default=None, repr=False)
@@ -98,16 +97,20 @@ class Forecast:
         for first: an agent alone in its process computes exactly what agents sharing a forecast compute."""
         w, p = self.world, self.params
         chunk = max(p.layers - 1, 1)
-        while self._predicted is None or len(self._predicted) < layers:
-            have = 0 if self._predicted is None else len(self._predicted)
-            start = w.agent_states if self._pred_state is None else self._pred_state
+        known = self._predicted  # one attribute set at once: a late setpoint's thread may ask too (agent/process.py)
+        grown = known
+        while grown is None or len(grown[0]) < layers:
+            have = 0 if grown is None else len(grown[0])
+            start = w.agent_states if grown is None else grown[1]
             t0 = p.dt_plan * max(have - 1, 0)
-            more, self._pred_state = predict_encirclement(
+            more, state = predict_encirclement(
                 start, w.target_position + t0 * w.target_velocity, w.target_velocity, self.phi_d, w.ring.radius,
                 self.law_pred, chunk,
             )
-            self._predicted = more if self._predicted is None else np.concatenate([self._predicted, more[1:]])
-        return self._predicted[:layers]
+            grown = (more if grown is None else np.concatenate([grown[0], more[1:]]), state)
+        if grown is not known:
+            self._predicted = grown
+        return grown[0][:layers]
 
     @property
     def has_prediction(self) -> bool:

@@ -427,8 +427,10 @@ class AgentProcess(Shell):
             held = self.hunter.held
             late = LateSetpoint((received if received is not None else started) + self.params.setpoint_wait,
                                 lambda: self.hunter.fly(world, intent, held), lambda a: self._send(world, a))
-            self.hunter.plan_round(world, intent, table)
-            action = late.settle()
+            try:
+                self.hunter.plan_round(world, intent, table)
+            finally:
+                action = late.settle()  # nothing goes out after this: the round's end or its error
             early = action is not None
             self.late_cpu += late.cpu
             if early:
