@@ -386,8 +386,9 @@ class Hunter:
 
     def fly(self, world: WorldState, intent: Intent, held: tuple | None = None) -> Action:
         """This tick's setpoint without waiting for the round: a planner flies the plan an earlier round made
-        (`held`, default the one it holds; up to `plan_every` ticks old; none: the encirclement law, as on the
-        tick before it planned). `plan_ahead` calls it before `plan_round`; a real-time agent whose round
+        (`held`; None: the one it holds now, and as a plan made this tick is not flown, None and a plan made
+        this tick fly alike), up to `plan_every` ticks old (none: the encirclement law, as on the tick before
+        it planned). `plan_ahead` calls it before `plan_round`; a real-time agent whose round
         runs past `setpoint_wait` calls it during the round, with the plan held when the round began."""
         held = self._held if held is None else held
         fresh = held is not None and 0 < world.tick - held[0] <= self.params.plan_every

@@ -51,7 +51,7 @@ class Params:
     hold_planners: bool = True  # planners book around encircling agents' paths predicted with the planners held still
     plan_every: int = 2  # ticks: a planner plans on ticks that are multiples of this (once a layer) and flies its plan in between
     setpoint_wait: float = 0.002  # s: in real time, the longest a planner's setpoint waits for its round, from the world state's arrival; then it flies the plan it held (docs/gains.md)
-    plan_ahead: bool = False  # a plan is flown from the tick after the round that made it: setpoints never wait for the round (more contacts: docs/gains.md)
+    plan_ahead: bool = False  # a plan is flown from the tick after the round that made it, in every mode: setpoints never wait for the round (docs/gains.md)
     hold_reversal: bool = True  # the horizon tracker flies a plan up to its first step back, that cell held
     spline_start: str = "velocity"  # the tracking spline starts at the agent's velocity; "not-a-knot": scipy's default
     beta_mode: str = "add"  # "add": beta on top of the mode's input; "replace": beta alone when active (the paper)
