@@ -162,6 +162,32 @@ def test_with_plan_ahead_a_plan_is_flown_from_the_tick_after_the_round_that_made
         world, hunter.assignment(world), hunter.params).grid.center(booked.cells))  # the plan booked at tick 0
 
 
+def test_during_its_round_a_planner_still_holds_the_plan_an_earlier_round_made():
+    # a realtime setpoint past setpoint_wait flies Hunter.held from a timer thread while the round runs
+    # (agent/process.py): until the new plan is booked, that is the last planning tick's plan, flown 2 ticks on
+    target, states = np.array([7.5, 7.5]), np.zeros((1, 6))
+    states[0, 0:2] = (3.0, 7.5)
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       np.array([[5.0, 7.5]]), np.zeros((1, 2)), np.array([0.5]), np.arange(1), states, np.full(1, 0.2))
+    hunter = Hunter(0)
+    hunter.act(world, hunter.prepare(world), ReservationTable())
+    made = hunter.held
+    assert made is not None and made[0] == 0
+    later = replace(world, tick=2, time=0.2)  # the next planning tick (plan_every = 2)
+    intent = hunter.prepare(later)
+    flown_meanwhile = []
+
+    class SlowTable(ReservationTable):
+        def turn(self, *a):
+            flown_meanwhile.append((hunter.held, hunter.fly(later, intent, hunter.held)))
+            return super().turn(*a)
+
+    hunter.plan_round(later, intent, SlowTable())
+    (held, action), = flown_meanwhile
+    assert held is made and action.setpoint.mode == "plan" and np.array_equal(action.path, made[1])
+    assert hunter.held[0] == 2  # the round's own plan, flown from the next tick
+
+
 def test_an_agent_whose_speed_estimate_is_beyond_the_envelope_never_sends_more_than_the_attitude_limit():
     # a mocap pose after an occlusion can make the velocity estimate jump: braking -k v from 2.6 m/s asks for
     # 3.6 m/s^2, the QP's polygon grows to hold it, and the setpoint is that answer scaled to 15 deg combined
