@@ -398,19 +398,24 @@ class Hunter:
         """This tick's setpoint after this tick's round: a planner flies the plan it holds now."""
         return self._steer(world, intent, self._held)
 
+    def takes_turn(self, world: WorldState, intent: Intent) -> bool:
+        """Whether this agent plans in its turn this round: a planner on a planning tick, or one that holds no
+        plan from the last planning tick (between planning ticks it flies that one and takes no turn)."""
+        held, p = self._held, self.params
+        between = held is not None and world.tick % p.plan_every and 0 < world.tick - held[0] < p.plan_every
+        return intent.mode == "plan" and not between
+
     def plan_round(self, world: WorldState, intent: Intent, table: SlotTable) -> None:
         """This agent's part of the planning round: a planner on a planning tick plans in its turn and books its
         path (kept in `_held`, which holds the earlier plan until then); between planning ticks it keeps the
         plan it has. Then `table.done`."""
-        held, p = self._held, self.params
         kept = None
-        if intent.mode == "plan":
-            if held is not None and world.tick % p.plan_every and 0 < world.tick - held[0] < p.plan_every:
-                kept = held  # between planning ticks: the plan made on the last one, flown on
-            else:
-                path = self._plan(world, intent, table)
-                state = world.agent_states[intent.row]
-                kept = None if path is None else (int(world.tick), path, state[2:4].copy())
+        if self.takes_turn(world, intent):
+            path = self._plan(world, intent, table)
+            state = world.agent_states[intent.row]
+            kept = None if path is None else (int(world.tick), path, state[2:4].copy())
+        elif intent.mode == "plan":
+            kept = self._held  # between planning ticks: the plan made on the last one, flown on
         self._held = kept
         table.done(world.tick, self.agent_id, intent.priority)
 

@@ -421,9 +421,9 @@ class AgentProcess(Shell):
             if early:
                 self._send(world, action)
             self.hunter.plan_round(world, intent, table)
-        elif planning and intent.mode == "plan" and not self.lockstep:
+        elif planning and not self.lockstep and self.hunter.takes_turn(world, intent):
             # real time: past setpoint_wait the setpoint flies the plan held when the round began, and the
-            # plan this round books is flown from the next tick
+            # plan this round books is flown from the next tick (no timer on a tick that waits for no turn)
             held = self.hunter.held
             late = LateSetpoint((received if received is not None else started) + self.params.setpoint_wait,
                                 lambda: self.hunter.fly(world, intent, held), lambda a: self._send(world, a))
