@@ -15,7 +15,7 @@ planned sequence of inputs (`evasion`).
 The drone model is linear and so is the backup, so the braking trajectory is affine in u: position at sample s
 is B_s + m_s (u - u_b) with B_s the trajectory of braking from now (u = u_b). "Outside a circle" is replaced by
 the tangent half-plane at B_s, which lies outside the circle, so every requirement becomes a linear constraint
-on u and the nearest input to the nominal one is a small QP (`quadprog`). Braking on (u = u_b) continues the
+on u and the nearest input to the nominal one is a small QP (`daqp`: `solve_qp`). Braking on (u = u_b) continues the
 braking trajectory that was checked one tick earlier, so it meets every hard constraint again: the QP is never
 infeasible while the assumptions hold, and where they do not (an agent already too close), a hard constraint
 asks only that the gap not shrink below what braking gives. A QP the solver still refuses is answered by u_b.
@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import quadprog
+import daqp
 
 from agent.dynamics import Drone, discrete_model, obstacle_tracks
 from agent.kernels import floats, inline, jit, matvec
@@ -109,6 +109,14 @@ def maneuver_rows(dt: float, alpha: float, gain: float, steps: int, holds: tuple
     r.setflags(write=False)
     m.setflags(write=False)
     return r, m
+
+
+def solve_qp(g: np.ndarray, a: np.ndarray, c: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """argmin 1/2 x'Gx - a'x subject to C x >= b (rows of C), by DAQP's dual active set to its primal
+    tolerance of 1e-12; None if the solver finds no optimum (infeasible rows, which happen only if the layer's
+    assumptions are broken and rounding bites, or a cycling the solver gives up on)."""
+    x, _, flag, _ = daqp.solve(g, -a, c, np.full(len(b), np.inf), b, primal_tol=1e-12)
+    return x if flag == 1 else None
 
 
 @functools.lru_cache(maxsize=4)
@@ -397,11 +405,8 @@ def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_b
         c[k : k + len(family.b), :2], c[k : k + len(family.b), 2 + f], b[k : k + len(family.b)] = family.a, 1.0, family.b
         k += len(family.b)
     c[k:, 2:] = np.eye(nf)
-    try:
-        x = quadprog.solve_qp(g, a0, c.T, b, 0)[0]
-    except ValueError:  # "constraints are inconsistent": only if the assumptions are broken and rounding bites
-        return None
-    return x[:2]
+    x = solve_qp(g, a0, c, b)
+    return None if x is None else x[:2]
 
 
 def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict | None = None) -> tuple[np.ndarray, str]:
@@ -741,11 +746,8 @@ def _evasion_stepper(free, v_free, m, mv, centers, need, own, arena, hard, u_nom
 
     def step(plan):
         a, b = _evasion_rows(floats(free + m @ plan), *fixed)
-        try:
-            x = quadprog.solve_qp(g.copy(), a0.copy(), a.T, b, 0)[0]  # quadprog writes in g
-        except ValueError:
-            return None
-        return x[: 2 * k_seg].reshape(k_seg, 2)
+        x = solve_qp(g, a0, a, b)
+        return None if x is None else x[: 2 * k_seg].reshape(k_seg, 2)
     return step
 
 

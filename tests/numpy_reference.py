@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import quadprog
 from scipy.interpolate import CubicSpline
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
@@ -21,7 +20,7 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_HOLD, EVASION_REACH, EVASION_TARGET, EVASION_WEIGHT, SOFT_CAP,
+from agent.safety import (solve_qp, ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_HOLD, EVASION_REACH, EVASION_TARGET, EVASION_WEIGHT, SOFT_CAP,
                           SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
                           braking_rows, classify, input_polygon, maneuver_rows)
 
@@ -521,11 +520,8 @@ def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_b
     if nf:
         c.append(np.hstack([np.zeros((nf, 2)), np.eye(nf)]))
         b.append(np.zeros(nf))
-    try:
-        x = quadprog.solve_qp(g, a0, np.vstack(c).T, np.concatenate(b), 0)[0]
-    except ValueError:  # "constraints are inconsistent": only if the assumptions are broken and rounding bites
-        return None
-    return x[:2]
+    x = solve_qp(g, a0, np.vstack(c), np.concatenate(b))
+    return None if x is None else x[:2]
 
 
 def _close(u, v):
@@ -644,11 +640,8 @@ def evasion_step(plan, free, v_free, m, mv, centers, need, own, arena, hard, u_n
     g = np.diag([2.0 * EVASION_WEIGHT] * (2 * k_seg) + [2.0])
     a0 = np.zeros(nv)
     a0[: 2 * k_seg] = 2.0 * EVASION_WEIGHT * np.tile(u_nominal, k_seg)
-    try:
-        x = quadprog.solve_qp(g, a0, np.vstack(rows).T, np.concatenate(rhs), 0)[0]
-    except ValueError:
-        return None
-    return x[: 2 * k_seg].reshape(k_seg, 2)
+    x = solve_qp(g, a0, np.vstack(rows), np.concatenate(rhs))
+    return None if x is None else x[: 2 * k_seg].reshape(k_seg, 2)
 
 
 def trajectory_margin(points, centers, need, arena, own):  # main at 6825b3b: numpy

@@ -258,3 +258,48 @@ def test_an_escape_under_way_is_flown_on_unless_another_keeps_clearly_more():
     assert _committed(inputs, margins, (1.0, 0.0)) == 0  # nearly as good and under way: kept
     assert _committed(inputs, margins, (-1.0, 0.0)) == 1  # under way but clearly worse: dropped
     assert _committed(inputs, margins, (0.5, 0.5)) == 1  # no longer among the admissible ones
+
+
+def test_the_solver_answers_the_layers_qps_as_quadprog_does(monkeypatch):
+    # DAQP (agent.safety.solve_qp) against Goldfarb-Idnani (quadprog, the solver it replaced) on every QP of a
+    # moving-50 episode's first 6 s (evasions from 4.5 s on): no row broken beyond rounding, a cost never above
+    # quadprog's (on a few QPs with heavy slack weights it is below, by up to 7e-4), the same evasion plans to 1e-8
+    quadprog = pytest.importorskip("quadprog")
+    from agent.hunter import ForecastCache, Hunter
+    from agent.params import Params
+    from coordinator.table import ReservationTable
+    from world.generator import generate
+    from world.sim import Simulator
+
+    asked = []
+    solve = safety.solve_qp
+
+    def recorded(g, a, c, b):
+        asked.append((g.copy(), a.copy(), c.copy(), b.copy()))
+        return solve(g, a, c, b)
+    monkeypatch.setattr(safety, "solve_qp", recorded)
+    params, sim, table = Params(), Simulator(generate("moving", 50, 5, 2)), ReservationTable()
+    world = sim.state()
+    hunters = [Hunter(int(a), params, ForecastCache()) for a in world.agent_ids]
+    for _ in range(60):
+        turns = sorted(((h, h.prepare(world)) for h in hunters), key=lambda r: r[1].priority)
+        world = sim.step({h.agent_id: h.act(world, intent, table).setpoint for h, intent in turns})
+    sizes = {len(a) for _, a, _, _ in asked}
+    assert len(asked) > 100 and 13 in sizes and min(sizes) <= 4, (len(asked), sizes)  # evasions and the layer's own QP
+    for g, a, c, b in asked:
+        x = solve(g, a, c, b)
+        reference = quadprog.solve_qp(g.copy(), a.copy(), c.T.copy(), b.copy(), 0)[0]
+        cost, reference_cost = 0.5 * x @ g @ x - a @ x, 0.5 * reference @ g @ reference - a @ reference
+        assert np.max(b - c @ x) < 1e-12
+        assert cost <= reference_cost + 1e-12 * max(1.0, abs(reference_cost)), (cost, reference_cost)
+        if len(a) == 13:
+            assert np.max(np.abs(x - reference)) < 1e-8
+
+
+def test_rows_no_input_meets_are_refused_and_the_layer_then_brakes(monkeypatch):
+    assert safety.solve_qp(np.eye(2) * 2, np.zeros(2), np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, 0.0])) is None
+    x = state((5.0, 5.0), v=(1.0, 0.0))[None]
+    scene = SafetyScene(x, np.array([R]), np.array([[6.5, 5.0]]), np.zeros((1, 2)), np.array([0.5]), ARENA, PARAMS, DRONE)
+    monkeypatch.setattr(safety, "solve_qp", lambda *qp: None)
+    u, status = safe_input(np.array([A_MAX, 0.0]), scene, 0, {})
+    assert status == "braking" and np.allclose(u, scene.u_brake[0])
