@@ -3,7 +3,8 @@ compiled kernels (main at e4fa00d), and of the obstacles' motion and the safety 
 left them (main at 0f5b416), and the turning ring's slot test as it was added (main at 9d8eede): the reference
 the fast paths in agent/ are pinned to (tests/test_kernels.py).
 
-Each function has the signature of the agent/ function of the same name, so a test can swap it in.
+Each function has the signature of the agent/ function of the same name, so a test can swap it in. The QPs are
+solved by the layer's own `solve_qp`, as the layer does (tests/test_safety.py pins that solver to quadprog).
 """
 
 from __future__ import annotations
@@ -20,9 +21,9 @@ from agent.avoidance import BetaParams, Surroundings, bump, phi_beta, sigma_grad
 from agent.costgrid import BLOCKED, INF, SQRT2, action_costs, actions
 from agent.dynamics import discrete_model
 from agent.limits import SPEED_GAIN
-from agent.safety import (solve_qp, ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_HOLD, EVASION_REACH, EVASION_TARGET, EVASION_WEIGHT, SOFT_CAP,
+from agent.safety import (ESCAPE_DIRECTIONS, ESCAPE_HOLDS, ESCAPE_TILTS, EVASION_HOLD, EVASION_REACH, EVASION_TARGET, EVASION_WEIGHT, SOFT_CAP,
                           SPEED_CAP, TOLERANCE, Constraints, SafetyScene,
-                          braking_rows, classify, input_polygon, maneuver_rows)
+                          braking_rows, classify, input_polygon, maneuver_rows, solve_qp)
 
 
 def arctan2(y, x):
