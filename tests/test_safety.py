@@ -265,11 +265,8 @@ def test_the_solver_answers_the_layers_qps_as_quadprog_does(monkeypatch):
     # moving-50 episode's first 6 s (evasions from 4.5 s on): no row broken beyond rounding, a cost never above
     # quadprog's (on a few QPs with heavy slack weights it is below, by up to 7e-4), the same evasion plans to 1e-8
     quadprog = pytest.importorskip("quadprog")
-    from agent.hunter import ForecastCache, Hunter
-    from agent.params import Params
-    from coordinator.table import ReservationTable
+    from tools.episode import run_mpc
     from world.generator import generate
-    from world.sim import Simulator
 
     asked = []
     solve = safety.solve_qp
@@ -278,12 +275,7 @@ def test_the_solver_answers_the_layers_qps_as_quadprog_does(monkeypatch):
         asked.append((g.copy(), a.copy(), c.copy(), b.copy()))
         return solve(g, a, c, b)
     monkeypatch.setattr(safety, "solve_qp", recorded)
-    params, sim, table = Params(), Simulator(generate("moving", 50, 5, 2)), ReservationTable()
-    world = sim.state()
-    hunters = [Hunter(int(a), params, ForecastCache()) for a in world.agent_ids]
-    for _ in range(60):
-        turns = sorted(((h, h.prepare(world)) for h in hunters), key=lambda r: r[1].priority)
-        world = sim.step({h.agent_id: h.act(world, intent, table).setpoint for h, intent in turns})
+    run_mpc(generate("moving", 50, 5, 2), time_limit=6.0)
     sizes = {len(a) for _, a, _, _ in asked}
     assert len(asked) > 100 and 13 in sizes and min(sizes) <= 4, (len(asked), sizes)  # evasions and the layer's own QP
     for g, a, c, b in asked:
