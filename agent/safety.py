@@ -515,11 +515,17 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     x0 = scene.axes[row]  # (3, 2)
     free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
-    margin = _escape_margins(pos, scene.moving_tracks, scene.moving_radii, scene.static_centers, scene.static_radii,
-                             scene.base, scene.radii, row, scene.radii[row] + p.safety_gap, float(scene.arena[0]),
-                             float(scene.arena[1]))
-    best = margin.max(axis=0)  # for each input, its best hold
+    best = maneuver_margins(scene, row, pos).max(axis=0)  # for each input, its best hold
     return u, best
+
+
+def maneuver_margins(scene: SafetyScene, row: int, pos: np.ndarray) -> np.ndarray:
+    """(H, U): for agent `row`'s trajectories pos (H, U, S, 2) at the samples, the least surface clearance
+    beyond `safety_gap` each keeps to the moving obstacles (as predicted), the static ones, the other agents
+    (braking) and the walls."""
+    return _escape_margins(floats(pos), scene.moving_tracks, scene.moving_radii, scene.static_centers,
+                           scene.static_radii, scene.base, scene.radii, row, scene.radii[row] + scene.params.safety_gap,
+                           float(scene.arena[0]), float(scene.arena[1]))
 
 
 @jit
@@ -528,7 +534,7 @@ def _escape_margins(pos, tracks, moving_radii, static_centers, static_radii, bas
     moving obstacles (tracks (S, Mm, 2)), the static ones, the other agents braking (base (N, S + 1, 2)) and
     the walls. A minimum is exact in any order: the walls first, then every circle whose box (of its centres
     over the samples) comes near enough the trajectory's box to lower it, sample by sample; a sample too far
-    to lower it is passed without its hypot."""
+    to lower it is passed without its hypot, and so is every circle once the minimum is below minus its reach."""
     holds, inputs, samples = pos.shape[0], pos.shape[1], pos.shape[2]
     moving_box = np.empty((moving_radii.shape[0], 4))
     for k in range(moving_radii.shape[0]):
@@ -577,7 +583,9 @@ def _box_of(points):
 @inline
 def _near(x0, x1, y0, y1, box, bound):
     """False only if every point of the first box is farther than `bound` from every point of `box` (with a
-    margin for rounding): then no sample pair can lower the minimum."""
+    margin for rounding), or `bound` is negative (no distance is): then no sample pair can lower the minimum."""
+    if bound < -1e-6:
+        return False
     if not (1e-6 < bound < np.inf):
         return True
     gx = max(0.0, box[0] - x1, x0 - box[1])
@@ -589,8 +597,10 @@ def _near(x0, x1, y0, y1, box, bound):
 @inline
 def _gap(dx, dy, other, radius, least):
     """min(least, |d| - other - radius), the hypot skipped where the squared distance shows it cannot lower
-    `least` (with a margin for rounding)."""
+    `least` (with a margin for rounding), or where `least` is already below -(other + radius)."""
     bound = least + other + radius
+    if bound < -1e-6:
+        return least
     if bound > 1e-6 and bound < np.inf:
         far = 1.001 * bound + 1e-9
         if dx * dx + dy * dy > far * far:

@@ -482,7 +482,12 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     x0 = scene.axes[row]  # (3, 2)
     free = np.einsum("hsj,jd->hsd", r, x0)  # (H, S, 2)
     pos = free[:, None] + m[:, None, :, None] * u[None, :, None, :]  # (H, U, S, 2)
-    radius = scene.radii[row] + p.safety_gap
+    best = maneuver_margins(scene, row, pos).max(axis=0)  # for each input, its best hold
+    return u, best
+
+
+def maneuver_margins(scene: SafetyScene, row: int, pos: np.ndarray) -> np.ndarray:
+    radius = scene.radii[row] + scene.params.safety_gap
     margin = np.full(pos.shape[:2], np.inf)
     if len(scene.moving_radii):
         dd = pos[:, :, :, None, :] - scene.moving_tracks[None, None]
@@ -498,8 +503,7 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     w, h = scene.arena
     walls = np.stack([pos[..., 0], w - pos[..., 0], pos[..., 1], h - pos[..., 1]], axis=-1) - radius
     margin = np.minimum(margin, walls.min(axis=(2, 3)))
-    best = margin.max(axis=0)  # for each input, its best hold
-    return u, best
+    return margin
 
 
 def solve(u_nominal: np.ndarray, hard: Constraints, soft: list[Constraints], u_brake: np.ndarray, a_max: float,

@@ -257,6 +257,30 @@ def test_the_safety_layers_rows_equal_the_reference_to_the_bit():
     assert kept > 5000 and families > 200 and escapes > 5000
 
 
+def test_the_maneuver_margins_equal_the_reference_to_the_bit_deep_inside_obstacles_too():
+    """Every maneuver's margin, not only each input's best: trajectories that wander about, and trajectories
+    that pass within a few cm of the centres of the things they meet, where the kernel skips every circle that
+    can no longer lower the minimum."""
+    rng = np.random.default_rng(11)
+    deep = 0
+    for scene in random_scenes(rng, 60):
+        samples = scene.moving_tracks.shape[0]
+        for row in range(len(scene.radii)):
+            centres = [scene.moving_tracks, scene.base[:, :samples].transpose(1, 0, 2)]
+            if len(scene.static_radii):
+                centres.append(np.broadcast_to(scene.static_centers, (samples,) + scene.static_centers.shape))
+            things = np.concatenate(centres, axis=1)  # (S, T, 2)
+            pos = scene.base[row, None, None, :samples] + rng.normal(size=(4, 8, samples, 2)) * 0.5
+            pick = rng.integers(0, things.shape[1], (4, 8))
+            near = things[:, pick].transpose(1, 2, 0, 3) + rng.normal(size=(4, 8, samples, 2)) * 0.02
+            inside = rng.random((4, 8, samples, 1)) < 0.5
+            for trajectories in (pos, np.where(inside, near, pos)):
+                got, want = safety.maneuver_margins(scene, row, trajectories), ref.maneuver_margins(scene, row, trajectories)
+                assert same(got, want)
+                deep += int((want < -0.3).sum())
+    assert deep > 1000
+
+
 def test_the_evasion_plans_equal_the_reference_to_the_bit(monkeypatch):
     """Every linearisation of the evasion plan (its rows built by a kernel, the QP the same): the plan found
     from the QP's answer and all the full-tilt starts, for every agent of crowded random scenes."""
