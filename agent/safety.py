@@ -114,9 +114,10 @@ def maneuver_rows(dt: float, alpha: float, gain: float, steps: int, holds: tuple
 def solve_qp(g: np.ndarray, a: np.ndarray, c: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """argmin 1/2 x'Gx - a'x subject to C x >= b (rows of C), by DAQP's dual active set to its primal
     tolerance of 1e-12; None if the solver finds no optimum (infeasible rows, which happen only if the layer's
-    assumptions are broken and rounding bites, or a cycling the solver gives up on)."""
+    assumptions are broken and rounding bites, or a cycling the solver gives up on) or answers anything not
+    finite (DAQP can, with an exit flag of 1, when a warm start marks a row active at an infinite bound)."""
     x, _, flag, _ = daqp.solve(g, -a, c, np.full(len(b), np.inf), b, primal_tol=1e-12)
-    return x if flag == 1 else None
+    return x if flag == 1 and np.isfinite(x).all() else None
 
 
 @functools.lru_cache(maxsize=4)

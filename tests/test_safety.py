@@ -295,3 +295,9 @@ def test_rows_no_input_meets_are_refused_and_the_layer_then_brakes(monkeypatch):
     monkeypatch.setattr(safety, "solve_qp", lambda *qp: None)
     u, status = safe_input(np.array([A_MAX, 0.0]), scene, 0, {})
     assert status == "braking" and np.allclose(u, scene.u_brake[0])
+    monkeypatch.undo()
+    # an answer that is not a number, which DAQP gives with exit flag 1 when started from a row active at an
+    # infinite bound, is refused too: the layer brakes instead of sending it
+    monkeypatch.setattr(safety.daqp, "solve", lambda *qp, **settings: (np.full(len(qp[1]), np.nan), 0.0, 1, {}))
+    u, status = safe_input(np.array([A_MAX, 0.0]), scene, 0, {})
+    assert status == "braking" and np.allclose(u, scene.u_brake[0])
