@@ -678,7 +678,13 @@ def _trajectory_margin(points, centers, need, width, height, own):
     gap = np.inf
     for s in range(centers.shape[0]):
         for t in range(centers.shape[1]):
-            gap = _least(gap, math.hypot(points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]) - need[t])
+            dx, dy = points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]
+            bound = gap + need[t]
+            if 1e-6 < bound < np.inf:  # a pair farther than the least gap beyond rounding cannot lower it
+                far = 1.001 * bound + 1e-9
+                if dx * dx + dy * dy > far * far:
+                    continue
+            gap = _least(gap, math.hypot(dx, dy) - need[t])
     walls = np.inf
     for s in range(points.shape[0]):
         for w in (points[s, 0] - own, (width - points[s, 0]) - own, points[s, 1] - own, (height - points[s, 1]) - own):
@@ -776,7 +782,12 @@ def _evasion_rows(traj, free, m, mv_ends, speed_dots, centers, need, own, width,
     count = 0
     for s in range(n_s):
         for t in range(n_t):
-            dist[s, t] = max(math.hypot(traj[s, 0] - centers[s, t, 0], traj[s, 1] - centers[s, t, 1]), 1e-9)
+            dx, dy = traj[s, 0] - centers[s, t, 0], traj[s, 1] - centers[s, t, 1]
+            far = 1.001 * (need[t] + EVASION_REACH) + 1e-9
+            if dx * dx + dy * dy > far * far:  # out of reach beyond rounding: no hypot
+                dist[s, t] = np.inf
+                continue
+            dist[s, t] = max(math.hypot(dx, dy), 1e-9)
             if dist[s, t] - need[t] < EVASION_REACH:
                 count += 1
     walls = ((0, 1.0, own), (0, -1.0, own - width), (1, 1.0, own), (1, -1.0, own - height))
