@@ -469,13 +469,17 @@ def safe_input(u_nominal: np.ndarray, scene: SafetyScene, row: int, modes: dict 
     return best, ("free" if _close(best, u_nominal) else "filtered")
 
 
-def tilt_guesses(count: int, a_max: float) -> list[np.ndarray]:
+@functools.lru_cache(maxsize=16)
+def tilt_guesses(count: int, a_max: float) -> tuple[np.ndarray, ...]:
     """Starting plans for `evasion` besides the QP's answer: EVASION_TILT of the attitude limit held in `count`
     directions evenly spread. The clearance is not convex and one linearisation sees only the way it starts
     from: backed against a wall with an obstacle coming head-on, the plan from rest pushes into one or the
-    other, the sideways start slips out."""
+    other, the sideways start slips out. Made once (read-only)."""
     angles = 2 * math.pi * np.arange(count) / max(count, 1)
-    return [np.tile(EVASION_TILT * a_max * np.array([math.cos(a), math.sin(a)]), (EVASION_SEGMENTS, 1)) for a in angles]
+    plans = tuple(np.tile(EVASION_TILT * a_max * np.array([math.cos(a), math.sin(a)]), (EVASION_SEGMENTS, 1)) for a in angles)
+    for plan in plans:
+        plan.setflags(write=False)
+    return plans
 
 
 def _close(u: np.ndarray, v: np.ndarray) -> bool:
@@ -506,9 +510,7 @@ def escapes(scene: SafetyScene, row: int, hard: Constraints) -> tuple[np.ndarray
     p, d = scene.params, scene.drone
     steps = len(scene.m) - 1
     r, m = maneuver_rows(d.dt, d.alpha, p.brake_gain, steps, ESCAPE_HOLDS)
-    ang = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
-    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    u = np.vstack([f * d.a_max * unit for f in ESCAPE_TILTS])  # (U, 2)
+    u = escape_inputs(d.a_max)
     ok = np.all(u @ hard.a.T >= hard.b - TOLERANCE, axis=1) if len(hard.b) else np.ones(len(u), bool)
     u = u[ok]
     if not len(u):
@@ -527,6 +529,17 @@ def maneuver_margins(scene: SafetyScene, row: int, pos: np.ndarray) -> np.ndarra
     return _escape_margins(floats(pos), scene.moving_tracks, scene.moving_radii, scene.static_centers,
                            scene.static_radii, scene.base, scene.radii, row, scene.radii[row] + scene.params.safety_gap,
                            float(scene.arena[0]), float(scene.arena[1]))
+
+
+@functools.lru_cache(maxsize=4)
+def escape_inputs(a_max: float) -> np.ndarray:
+    """The constant inputs (U, 2) `escapes` tries: ESCAPE_DIRECTIONS directions at each of ESCAPE_TILTS of the
+    attitude limit (read-only)."""
+    ang = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
+    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    u = np.vstack([f * a_max * unit for f in ESCAPE_TILTS])
+    u.setflags(write=False)
+    return u
 
 
 @jit
