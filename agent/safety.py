@@ -615,11 +615,16 @@ def _gap(dx, dy, other, radius, least):
     bound = least + other + radius
     if bound < -1e-6:
         return least
-    if bound > 1e-6 and bound < np.inf:
-        far = 1.001 * bound + 1e-9
-        if dx * dx + dy * dy > far * far:
-            return least
+    if bound > 1e-6 and bound < np.inf and _beyond(dx, dy, bound):
+        return least
     return min(least, np.hypot(dx, dy) - other - radius)
+
+
+@inline
+def _beyond(dx, dy, bound):
+    """|(dx, dy)| > bound (> 0) for sure, shown by the squared length with a margin for rounding: no hypot."""
+    far = 1.001 * bound + 1e-9
+    return dx * dx + dy * dy > far * far
 
 
 def escape_margin(scene: SafetyScene, row: int, u: np.ndarray) -> float:
@@ -693,10 +698,8 @@ def _trajectory_margin(points, centers, need, width, height, own):
         for t in range(centers.shape[1]):
             dx, dy = points[s, 0] - centers[s, t, 0], points[s, 1] - centers[s, t, 1]
             bound = gap + need[t]
-            if 1e-6 < bound < np.inf:  # a pair farther than the least gap beyond rounding cannot lower it
-                far = 1.001 * bound + 1e-9
-                if dx * dx + dy * dy > far * far:
-                    continue
+            if 1e-6 < bound < np.inf and _beyond(dx, dy, bound):  # a pair this far cannot lower the gap
+                continue
             gap = _least(gap, math.hypot(dx, dy) - need[t])
     walls = np.inf
     for s in range(points.shape[0]):
@@ -796,8 +799,7 @@ def _evasion_rows(traj, free, m, mv_ends, speed_dots, centers, need, own, width,
     for s in range(n_s):
         for t in range(n_t):
             dx, dy = traj[s, 0] - centers[s, t, 0], traj[s, 1] - centers[s, t, 1]
-            far = 1.001 * (need[t] + EVASION_REACH) + 1e-9
-            if dx * dx + dy * dy > far * far:  # out of reach beyond rounding: no hypot
+            if _beyond(dx, dy, need[t] + EVASION_REACH):  # out of reach: no hypot
                 dist[s, t] = np.inf
                 continue
             dist[s, t] = max(math.hypot(dx, dy), 1e-9)
