@@ -48,20 +48,35 @@ def slot_angles(n: int) -> np.ndarray:
     return 2 * np.pi * np.arange(n) / n
 
 
+ASSIGNMENT_STEPS = 2**20  # whole units of angle per slot spacing in the assignment's cost (1.2e-6 rad at 5 agents)
+
+
 def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Slot index for each agent minimising the total absolute angle difference (Hungarian algorithm).
 
-    Deterministic for the same input, so every agent process computes the same assignment from the same state.
+    Every agent process computes it from the same world state, and all must agree. The paper's cost ties
+    exactly on most starts (agents on one side of the target: every order costs the same), so with float costs
+    the pick hung on the last bit of each angle, and that bit is not the same on every machine (numpy's AVX-512
+    arctan2 is not libm's). Here the angles are counted in whole units of 1 / ASSIGNMENT_STEPS of a slot spacing
+    before the cost is taken: the costs are integers, every tie is exact and broken by the algorithm's order,
+    the same everywhere, and a one-ulp change of an angle moves a unit only within ~1e-9 of a half unit.
     """
     n = len(positions)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     d = positions - target
-    phi = np.arctan2(d[:, 1], d[:, 0])
-    cost = np.abs(wrap(phi[:, None] - slot_angles(n)[None, :]))
-    if not np.isfinite(cost).all():
+    return slots_for_angles(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def slots_for_angles(phi: np.ndarray) -> np.ndarray:
+    """`assign_slots` from each agent's angle about the target (rad)."""
+    n = len(phi)
+    if not np.isfinite(phi).all():
         raise ValueError("the assignment's cost matrix contains invalid numeric entries")
-    return _assignment(cost)
+    turn = n * ASSIGNMENT_STEPS
+    at = np.round(phi * (turn / (2 * np.pi)))
+    apart = (at[:, None] - ASSIGNMENT_STEPS * np.arange(n)[None, :]) % turn
+    return _assignment(np.minimum(apart, turn - apart))  # whole units: every sum the algorithm takes is exact
 
 
 @jit

@@ -312,7 +312,10 @@ def assignment(cost):
 def assign_slots(positions, target):
     n = len(positions)
     d = positions - target
-    return assignment(np.abs(wrap(np.arctan2(d[:, 1], d[:, 0])[:, None] - 2 * np.pi * np.arange(n)[None, :] / n)))
+    turn = n * 2**20
+    at = np.round(np.arctan2(d[:, 1], d[:, 0]) * (turn / (2 * np.pi)))
+    apart = (at[:, None] - 2**20 * np.arange(n)[None, :]) % turn
+    return assignment(np.minimum(apart, turn - apart))
 
 
 def polar_errors(states, target, phi_d, r_d, arc_sat=math.inf):
