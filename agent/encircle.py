@@ -59,7 +59,7 @@ def assign_slots(positions: np.ndarray, target: np.ndarray) -> np.ndarray:
     the pick hung on the last bit of each angle, and that bit is not the same on every machine (numpy's AVX-512
     arctan2 is not libm's). Here the angles are counted in whole units of 1 / ASSIGNMENT_STEPS of a slot spacing
     before the cost is taken: the costs are integers, every tie is exact and broken by the algorithm's order,
-    the same everywhere, and a one-ulp change of an angle moves a unit only within ~1e-9 of a half unit.
+    the same everywhere; a one-ulp change of an angle moves it to another unit only within ~1e-9 units of a half unit.
     """
     n = len(positions)
     if n == 0:

@@ -27,7 +27,7 @@ def test_assignment_is_the_minimal_one():
 def test_every_machine_picks_the_same_assignment_though_an_angle_differs_in_its_last_bit():
     """Each agent process assigns the slots itself, and numpy's arctan2 differs between machines in the last bit
     (AVX-512's is not libm's). The paper's cost ties exactly on most starts (agents on one side of the target),
-    so with a float cost such a bit picked a different assignment on 1790 of 8000 of these trials."""
+    so with the old float cost such bits picked another assignment on 802 of these 1200 trials."""
     from world.generator import generate
 
     rng = np.random.default_rng(0)
