@@ -8,11 +8,49 @@ import hashlib
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
+import threading
+import time
 
 import pytest
 
 JS = pathlib.Path(__file__).resolve().parent / "js"
+
+
+CHILD_GRACE_S = 10.0  # a hunt program stops its own children within its GRACE (3 s) after SIGTERM
+
+
+def _children() -> list[int]:
+    """This process's live children (not zombies), from /proc."""
+    out = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] != "Z" and int(fields[1]) == os.getpid():
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _interrupt(signum, frame) -> None:
+    for pid in _children():
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except OSError:
+            pass
+    deadline = time.monotonic() + CHILD_GRACE_S
+    while _children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    raise KeyboardInterrupt
+
+
+def pytest_configure(config) -> None:
+    """A run stopped with SIGTERM (a CI timeout) stops the hunt programs its tests started as SIGTERM stops
+    them (each stops its own children and removes its files), then unwinds as Ctrl-C does."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
 
 
 @pytest.fixture(scope="session")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import threading
@@ -270,6 +271,37 @@ def test_ctrl_c_stops_every_process_and_reports_the_episode_so_far(tmp_path):
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["interrupted"] and 1.0 <= summary["sim_time"] < 20
     assert leftovers(tag) == [] and "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_a_launcher_killed_with_sigkill_leaves_no_child_behind(tmp_path):
+    """`hunt sim` killed with no chance to stop its children (SIGKILL, the OOM killer, a test runner's kill):
+    they notice it is gone and stop as on SIGTERM. Before, the coordinator and the agents ran on for ever."""
+    import signal
+
+    tag, _, proc, listener = start_swarm(tmp_path, "--obstacles", "10", "--hold", "60")
+    own_tmp: list[str] = []
+    try:
+        while listener.time < 1.0 and proc.poll() is None:
+            time.sleep(0.05)
+        children = [p for p in leftovers(tag) if p != proc.pid]
+        assert len(children) == 7, children  # coordinator, 5 agents, world
+        own_tmp = [os.path.dirname(os.fsdecode(a)) for p in children
+                   for a in pathlib.Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0") if a.endswith(b"scenario.toml")]
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+        deadline = time.monotonic() + 15
+        while leftovers(tag) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert leftovers(tag) == [] and own_tmp
+    finally:
+        listener.close()
+        for pid in leftovers(tag):  # a failing run still leaves nothing
+            os.kill(pid, signal.SIGKILL)
+        for folder in own_tmp:  # what the killed launcher had no chance to remove
+            shutil.rmtree(folder, ignore_errors=True)
+    err = proc.stderr_path.read_text()
+    assert "Traceback" not in err and "is gone: stopping" in err, err[-2000:]
 
 
 @pytest.mark.slow

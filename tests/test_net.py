@@ -66,3 +66,25 @@ def test_a_signal_ends_the_wait_for_a_router_at_once(tmp_path, sig):
     finally:
         p.kill()
         p.wait()
+
+
+@pytest.mark.parametrize("launcher, stops", [("parent", False), ("other", True), ("garbage", False)])
+def test_a_stopper_stops_when_its_launcher_is_no_longer_its_parent(monkeypatch, caplog, launcher, stops):
+    import os
+
+    from tools import net
+
+    value = {"parent": str(os.getppid()), "other": str(os.getpid()), "garbage": "12x"}[launcher]
+    monkeypatch.setenv(net.LAUNCHER_ENV, value)
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stopper = net.Stopper()
+        assert net.LAUNCHER_ENV not in os.environ  # not handed on to this process's own children
+        assert stopper.event.wait(4 * net.LAUNCHER_POLL_S) == stops
+        assert ("is gone: stopping" in caplog.text) == stops
+        assert ("is not a process id" in caplog.text) == (launcher == "garbage")
+    finally:
+        stopper.event.set()  # ends its watch
+        net._STOPPING.clear()
+        for sig, h in handlers.items():
+            signal.signal(sig, h)

@@ -5,7 +5,8 @@ Starts an embedded Zenoh router on a unix socket of its own (unless `--connect` 
 command `hunt record|view|coordinator|agent|world ...`; follows the episode time to fire the `--inject` faults;
 on a terminal draws one status line (time, tick, agents in the ring, modes, latency, misses); waits for the
 world's summary; stops every child (SIGTERM, then SIGKILL after a grace period), also on Ctrl-C, and closes
-its sessions.
+its sessions. Killed itself with no chance to do that (SIGKILL), its children see it gone and stop
+(`tools.net.child_env`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import msgpack
 
 from agent.messages import Roster
 from tools.faults import Fault
-from tools.net import Keys, NetError, Stopper, open_session
+from tools.net import Keys, NetError, Stopper, child_env, open_session
 from world import scenario_file
 from world.messages import TIMES
 from world.wire import ID_RANGE, integer, number
@@ -87,7 +88,7 @@ class Swarm:
         if self.args.verbose:
             cmd.append("--verbose")
         out = subprocess.PIPE if role in self.piped else subprocess.DEVNULL
-        self.children[role] = subprocess.Popen(cmd, stdout=out, stdin=subprocess.DEVNULL, text=True)
+        self.children[role] = subprocess.Popen(cmd, stdout=out, stdin=subprocess.DEVNULL, text=True, env=child_env())
 
     def agent_flags(self, agent_id: int) -> list[str]:
         a = self.args

@@ -7,6 +7,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import re
 import signal
 import threading
@@ -18,6 +19,8 @@ LEASE_MS = 1000  # transport lease: a frozen process is noticed in about 0.8 s (
 CONNECT_WAIT_S = 30.0  # a client keeps trying its --connect endpoints this long at start (a router started later)
 CONNECT_RETRY_S = 0.5
 _STOPPING = threading.Event()  # a Stopper's signal: a client still waiting for its router gives up
+LAUNCHER_ENV = "HUNT_LAUNCHER_PID"  # set by a launcher for the children it owns: they stop when it is gone
+LAUNCHER_POLL_S = 0.25
 log = logging.getLogger("hunt")
 
 
@@ -263,13 +266,35 @@ class Shell:
         self.close()
 
 
+def child_env() -> dict[str, str]:
+    """The environment of a child this process launches and owns (`hunt sim`, also with `--rehearsal`): the child's
+    `Stopper` stops it, as SIGTERM would, once this process is gone, even killed with SIGKILL."""
+    return {**os.environ, LAUNCHER_ENV: str(os.getpid())}
+
+
 class Stopper:
-    """Set by SIGINT or SIGTERM: loops check it and leave, `finally` blocks close sessions and children."""
+    """Set by SIGINT or SIGTERM, or when the launcher that owns this process is gone (`child_env`): loops check
+    it and leave, `finally` blocks close sessions and children (a radio bridge lands its drones)."""
 
     def __init__(self) -> None:
         self.event = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
+        launcher = os.environ.pop(LAUNCHER_ENV, None)  # this process's own children are not the launcher's
+        if launcher:
+            try:
+                pid = int(launcher)
+            except ValueError:
+                log.warning("%s=%r is not a process id: ignored", LAUNCHER_ENV, launcher)
+            else:
+                threading.Thread(target=self._watch, args=(pid,), name="launcher-watch", daemon=True).start()
+
+    def _watch(self, launcher: int) -> None:
+        while not self.event.wait(LAUNCHER_POLL_S):
+            if os.getppid() != launcher:  # orphaned: re-parented to init or a subreaper
+                log.warning("the process that launched this one (pid %d) is gone: stopping", launcher)
+                self._on_signal(signal.SIGTERM, None)
+                return
 
     def _on_signal(self, signum, frame) -> None:
         self.event.set()

@@ -24,7 +24,7 @@ import time
 
 from agent.messages import Setpoint
 from tools.launcher import GRACE, StatusLine, Swarm, hunt_command
-from tools.net import Keys, NetError, Stopper, open_session
+from tools.net import Keys, NetError, Stopper, child_env, open_session
 from tools.radio import STOP_TIMEOUT
 from world import scenario_file
 from world.wire import pack
@@ -58,7 +58,7 @@ class Rehearsal(Swarm):
             cmd += ["--heading", f"{name}={deg}"]
         if a.trace:
             cmd += ["--trace", a.trace]
-        self.drones = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.drones = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=child_env())
         ready = self._read_drones(30.0)
         if ready is None or "ready" not in ready:
             raise RuntimeError("the simulated drones (hunt crazyflies) did not start")
@@ -82,7 +82,7 @@ class Rehearsal(Swarm):
         if not a.connect:
             self.children["router"] = subprocess.Popen(hunt_command() + ["router", "--listen", endpoint, "--no-multicast-scouting",
                                                                          "--prefix", a.prefix],
-                                                       stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+                                                       stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=child_env())
         client = argparse.Namespace(**{**vars(a), "connect": [endpoint], "listen": [], "config": None})
         for _ in range(100):
             try:
