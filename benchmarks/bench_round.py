@@ -12,6 +12,12 @@ every member has sent its first op (after its prepare), so with one core per age
 Times are this thread's CPU time (a loaded machine's waits for a core left out). Prints per size: planners per
 tick, the critical path and the turns' share of it (median, p99, max), and the whole swarm's CPU per tick (what
 one shared core would spend). Network hops are not in it: add one coordinator round trip per turn.
+
+`--concurrent` measures a protocol we do not run (docs/benchmarks.md, stop 41): every planner plans at once
+against the non-planners' paths alone, the claims are booked in priority order, and a claim that comes within
+a better-ranked booked path's footprint is refused and planned again around the booked ones, one after
+another. Its critical path is the slowest first plan plus the second plans in turn; the episodes differ (so
+do their planners) from the protocol's.
 """
 
 from __future__ import annotations
@@ -23,12 +29,46 @@ import numpy as np
 
 from agent.hunter import ForecastCache, Hunter
 from agent.params import Params
+from agent.planner import Turn, conflicts
 from agent.process import warm_up
 from coordinator.table import ReservationTable
 from world.generator import generate
 from world.sim import Simulator
 
 CLOCK = time.thread_time
+
+
+class ConcurrentTable(ReservationTable):
+    """The in-process table of `--concurrent`: a planner's first turn of a round shows it no claims; its claim
+    is refused if it comes within `footprint` cells of a better-ranked booked one at a layer after the first
+    (what planning around it would have kept clear); a second turn shows every better-ranked claim. Records
+    each plan's CPU (turn to claim) in `plans`: (round, agent, first?, seconds)."""
+
+    def __init__(self, footprint: int) -> None:
+        super().__init__()
+        self.footprint, self.plans, self._first, self._since = footprint, [], {}, {}
+
+    def turn(self, round_id, agent_id, priority):
+        if not self._enter(round_id):
+            return None
+        if (round_id, agent_id) in self._first:
+            self._first[round_id, agent_id] = False
+            return super().turn(round_id, agent_id, priority)
+        self._first[round_id, agent_id] = True
+        self._since[agent_id] = CLOCK()
+        return Turn((), tuple(sorted(self._priorities.values())))
+
+    def claim(self, round_id, agent_id, priority, cells):
+        first = self._first.get((round_id, agent_id), False)
+        self.plans.append((round_id, agent_id, first, CLOCK() - self._since.get(agent_id, CLOCK())))
+        self._since[agent_id] = CLOCK()
+        cells = np.asarray(cells, dtype=np.int64)
+        if first:
+            for c in self.claims(round_id, before=tuple(priority)):
+                n = min(len(cells), len(c.cells))
+                if conflicts(cells, c.cells) or (n > 1 and (np.abs(cells[1:n] - c.cells[1:n]).max(axis=1) <= self.footprint).any()):
+                    return False
+        return super().claim(round_id, agent_id, priority, cells)
 
 
 def timed_plan(hunter: Hunter, spent: list[float]):
@@ -43,12 +83,14 @@ def timed_plan(hunter: Hunter, spent: list[float]):
     return wrapper
 
 
-def rounds(n: int, kind: str, m: int, seeds: int, ticks: int, params: Params) -> list[tuple[int, float, float, float]]:
-    """Per tick: (planners, critical path s, the turns' part of it s, the swarm's CPU s)."""
+def rounds(n: int, kind: str, m: int, seeds: int, ticks: int, params: Params,
+           concurrent: bool = False) -> list[tuple]:
+    """Per tick: (planners, critical path s, the turns' part of it s, the swarm's CPU s, plans made, the planners'
+    CPU s)."""
     out = []
     for seed in range(seeds):
         sim = Simulator(generate(kind, m, n, seed))
-        table = ReservationTable()
+        table = ConcurrentTable(params.footprint) if concurrent else ReservationTable()
         world = sim.state()
         hunters = [Hunter(int(a), params, ForecastCache()) for a in world.agent_ids]
         turns: dict[int, list[float]] = {h.agent_id: [] for h in hunters}
@@ -71,8 +113,14 @@ def rounds(n: int, kind: str, m: int, seeds: int, ticks: int, params: Params) ->
                     turn_times.append(turn)
                 rest.append(spent - turn)
             own = [p for _, _, p in prepared]
-            critical = max(own) + sum(turn_times) + max(rest)
-            out.append((len(turn_times), critical, sum(turn_times), sum(own) + sum(turn_times) + sum(rest)))
+            chain, plans = sum(turn_times), len(turn_times)
+            if concurrent:
+                mine = [(first, spent) for r, _, first, spent in table.plans if r == world.tick]
+                firsts = [spent for first, spent in mine if first]
+                chain = (max(firsts) if firsts else 0.0) + sum(spent for first, spent in mine if not first)
+                plans = len(mine)
+            critical = max(own) + chain + max(rest)
+            out.append((len(turn_times), critical, chain, sum(own) + sum(turn_times) + sum(rest), plans, sum(turn_times)))
             world = sim.step(setpoints)
     return out
 
@@ -84,20 +132,22 @@ def main() -> None:
     ap.add_argument("--obstacles", type=int, default=10)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--ticks", type=int, default=150)
+    ap.add_argument("--concurrent", action="store_true", help="planners plan at once, refused claims again in turn")
     args = ap.parse_args()
     params = Params()
     warm_up(params)
     print("| agents | planners per tick (mean / max) | critical path median / p99 / max (ms) | "
-          "of it the turns, median / p99 (ms) | one turn, median (ms) | the swarm's CPU per tick, median (ms) |")
-    print("|---|---|---|---|---|---|")
+          "of it the turns, median / p99 (ms) | one turn, median (ms) | the swarm's CPU per tick, median (ms) | "
+          "plans per planner |")
+    print("|---|---|---|---|---|---|---|")
     for n in map(int, args.agents.split(",")):
-        r = np.asarray(rounds(n, args.kind, args.obstacles, args.seeds, args.ticks, params))
-        planners, critical, turns, total = r.T
-        per_turn = turns[planners > 0] / planners[planners > 0]
+        r = np.asarray(rounds(n, args.kind, args.obstacles, args.seeds, args.ticks, params, args.concurrent))
+        planners, critical, turns, total, plans, planning = r.T
+        per_turn = planning[planners > 0] / planners[planners > 0]
         q = lambda a, p: 1e3 * float(np.quantile(a, p)) if len(a) else float("nan")
         print(f"| {n} | {planners.mean():.1f} / {int(planners.max())} | {q(critical, .5):.2f} / {q(critical, .99):.2f} / "
               f"{1e3 * critical.max():.2f} | {q(turns, .5):.2f} / {q(turns, .99):.2f} | {q(per_turn, .5):.2f} | "
-              f"{q(total, .5):.2f} |", flush=True)
+              f"{q(total, .5):.2f} | {plans.sum() / max(planners.sum(), 1):.2f} |", flush=True)
 
 
 if __name__ == "__main__":
