@@ -308,6 +308,34 @@ def test_bad_param_values_are_one_clear_error(bad, capsys):
     assert len(err) == 1 and err[0].startswith("hunt: error: --param")
 
 
+@pytest.mark.parametrize("argv, flag", [
+    (["sim", "--inprocess", "--hold", "-5"], "--hold"),  # was taken as 0
+    (["sim", "--inprocess", "--hold", "nan"], "--hold"),  # was taken as the time limit
+    (["sim", "--min-gap", "nan"], "--min-gap"),
+    (["world", "--dt", "0"], "--dt"),
+    (["world", "--time-limit", "-3"], "--time-limit"),
+    (["world", "--alpha", "inf"], "--alpha"),
+    (["coordinator", "--lease", "-1"], "--lease"),
+    (["agent", "--id", "0", "--stale-after", "abc"], "--stale-after"),
+    (["replay", "x.mcap", "--speed", "0"], "--speed"),
+    (["acl", "--agents", "0", "--out", "x"], "--agents"),
+    (["acl", "--agents", "2", "--port", "70000", "--out", "x"], "--port"),
+])
+def test_a_bad_number_on_the_command_line_is_refused_with_its_flag_named(argv, flag, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"hunt {argv[0]}: error: argument {flag}"), err
+    assert "Traceback" not in "\n".join(err)
+
+
+def test_an_external_agent_the_scenario_lacks_is_one_error_line(capsys):
+    assert main(["sim", "--agents", "5", "--external-agent", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["hunt: error: --external-agent 5: the scenario's agents are 0..4"]
+
+
 def test_unwritable_plot_fails_before_the_episode(tmp_path, capsys):
     assert main(["sim", "--inprocess", "--plot", str(tmp_path / "missing" / "x.png")]) == 2
     assert "cannot write" in capsys.readouterr().err

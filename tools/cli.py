@@ -10,6 +10,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 
 from world.generator import DEFAULT_MIN_GAP  # noqa: E402
@@ -33,9 +34,50 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 def _gap(text: str) -> float | None:
     if text.lower() in ("none", "touch"):
         return None
-    value = float(text)
+    try:
+        return _at_least_zero(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0 or 'none', got {text!r}") from None
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def _at_least_zero(text: str) -> float:
+    value = _number(text)
     if value < 0:
-        raise argparse.ArgumentTypeError("must be >= 0 or 'none'")
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def _above_zero(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    value = _count(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"a port is 1..65535, got {text!r}")
     return value
 
 
@@ -71,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--method", choices=("mpc", "orca"), default="mpc")
     sim.add_argument("--json", action="store_true", help="print the result as one JSON line (the last line)")
     sim.add_argument("--plot", metavar="OUT.png", help="draw the arena and the trajectories")
-    sim.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
+    sim.add_argument("--hold", type=_at_least_zero, default=0.0, metavar="SECONDS", help="keep running after capture")
     _param_arg(sim)
     clock = sim.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="distributed: the world waits for every setpoint (equals --inprocess)")
@@ -99,28 +141,28 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--mocap-host", metavar="H", help="mocap: the motion capture system's host name or address (rehearsal: HOST:PORT)")
     world.add_argument("--mocap-option", type=_param, action="append", default=[], metavar="KEY=VALUE",
                        help="mocap: more libmotioncapture options, e.g. rigid_bodies=... for mock; repeatable")
-    world.add_argument("--mocap-timeout", type=float, default=10.0, metavar="SECONDS", help="mocap: give up connecting after (default 10)")
+    world.add_argument("--mocap-timeout", type=_above_zero, default=10.0, metavar="SECONDS", help="mocap: give up connecting after (default 10)")
     world.add_argument("--check", action="store_true", help="mocap: print which configured bodies are seen, then exit")
     _scenario_args(world)
     world.add_argument("--scenario-file", metavar="F", help="TOML scenario (overrides the generator flags)")
     world.add_argument("--lockstep", action="store_true", help="advance only when every hunting agent answered")
-    world.add_argument("--hold", type=float, default=0.0, metavar="SECONDS", help="keep running after capture")
+    world.add_argument("--hold", type=_at_least_zero, default=0.0, metavar="SECONDS", help="keep running after capture")
     world.add_argument("--capture", choices=("auto", "fixed", "turned"), default="auto",
                        help="what ends the episode: 'auto' (default) the ring the agents fly, from their hellos' ring_turn; "
                             "'turned' the ring turned by any one angle; 'fixed' eq. 9's fixed slots")
-    world.add_argument("--time-limit", type=float, default=None, metavar="SECONDS", help="override the scenario's limit")
-    world.add_argument("--dt", type=float, default=0.1, metavar="SECONDS", help="control period (default 0.1)")
-    world.add_argument("--alpha", type=float, default=5.5759, help="drone model constant (default 5.5759)")
+    world.add_argument("--time-limit", type=_above_zero, default=None, metavar="SECONDS", help="override the scenario's limit")
+    world.add_argument("--dt", type=_above_zero, default=0.1, metavar="SECONDS", help="control period (default 0.1)")
+    world.add_argument("--alpha", type=_above_zero, default=5.5759, help="drone model constant (default 5.5759)")
     world.add_argument("--wait-agents", type=int, default=None, metavar="N", help="agents to wait for before tick 0 (default: the scenario's)")
     world.add_argument("--wait-coordinator", action="store_true", help="also wait for a coordinator before tick 0")
-    world.add_argument("--start-timeout", type=float, default=30.0, metavar="SECONDS")
+    world.add_argument("--start-timeout", type=_above_zero, default=30.0, metavar="SECONDS")
     _process_args(world)
 
     coord = sub.add_parser("coordinator", help="the reservation table behind a Zenoh queryable")
     coord.add_argument("--lockstep", action="store_true", help="wait for every member's claims (no deadlines)")
-    coord.add_argument("--silent-after", type=float, default=40.0, metavar="MS", help="realtime: skip a member silent this long in a round")
-    coord.add_argument("--turn-timeout", type=float, default=40.0, metavar="MS", help="realtime: skip a member holding its turn this long")
-    coord.add_argument("--lease", type=float, default=2.0, metavar="SECONDS", help="clear the table after this long without claims")
+    coord.add_argument("--silent-after", type=_above_zero, default=40.0, metavar="MS", help="realtime: skip a member silent this long in a round")
+    coord.add_argument("--turn-timeout", type=_above_zero, default=40.0, metavar="MS", help="realtime: skip a member holding its turn this long")
+    coord.add_argument("--lease", type=_above_zero, default=2.0, metavar="SECONDS", help="clear the table after this long without claims")
     _process_args(coord)
 
     rec = sub.add_parser("record", help="record every message of a swarm to MCAP (Foxglove-ready)")
@@ -139,9 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("replay", help="republish a recording on Zenoh with its original spacing")
     rep.add_argument("file", metavar="FILE.mcap")
-    rep.add_argument("--speed", type=float, default=1.0, help="times faster than recorded (default 1)")
+    rep.add_argument("--speed", type=_above_zero, default=1.0, help="times faster than recorded (default 1)")
     rep.add_argument("--key", default=None, metavar="KEYEXPR", help="only keys matching this, e.g. 'hunt/world/**'")
-    rep.add_argument("--wait", type=float, default=0.5, metavar="SECONDS", help="pause before the first message (default 0.5)")
+    rep.add_argument("--wait", type=_at_least_zero, default=0.5, metavar="SECONDS", help="pause before the first message (default 0.5)")
     _process_args(rep)
 
     plo = sub.add_parser("plot", help="pictures of a recording: trajectories, radial and angular errors")
@@ -152,28 +194,28 @@ def build_parser() -> argparse.ArgumentParser:
     radio.add_argument("--robots", required=True, metavar="robots.toml",
                        help="robot config (examples/robots.toml); --config stays the Zenoh configuration, as everywhere")
     radio.add_argument("--robot", action="append", default=[], metavar="NAME", help="only these robots (this dongle's); repeatable")
-    radio.add_argument("--rate", type=float, default=20.0, metavar="HZ",
+    radio.add_argument("--rate", type=_above_zero, default=20.0, metavar="HZ",
                        help="the bridge's tick: checks and repeated commands per second per drone (default 20)")
     radio.add_argument("--json", action="store_true", help="at exit, the per-drone report as one JSON line")
     _process_args(radio)
 
     stop = sub.add_parser("stop", help="every drone of the swarm brakes and lands where it is (any machine on its network)")
-    stop.add_argument("--timeout", type=float, default=3.0, metavar="SECONDS", help="wait this long for the bridges' answers (default 3)")
+    stop.add_argument("--timeout", type=_above_zero, default=3.0, metavar="SECONDS", help="wait this long for the bridges' answers (default 3)")
     _process_args(stop)
 
     cfs = sub.add_parser("crazyflies", help="simulated Crazyflies on udp:// and their motion capture (the rehearsal's hardware)")
     cfs.add_argument("--scenario-file", required=True, metavar="F", help="the scenario: arena, drones' starts, target, obstacles")
     cfs.add_argument("--out", required=True, metavar="robots.toml", help="write the rehearsal's robot config here")
     cfs.add_argument("--heading", type=_param, action="append", default=[], metavar="NAME=DEG", help="a drone's heading; repeatable")
-    cfs.add_argument("--mocap-rate", type=float, default=100.0, metavar="HZ", help="motion capture frames per second (default 100)")
+    cfs.add_argument("--mocap-rate", type=_above_zero, default=100.0, metavar="HZ", help="motion capture frames per second (default 100)")
     cfs.add_argument("--trace", metavar="FILE.csv", help="every drone's state at 20 Hz")
 
     acl = sub.add_parser("acl", help="Zenoh configs with passwords and access control (and TLS) for a real swarm")
-    acl.add_argument("--agents", type=int, required=True, metavar="N")
+    acl.add_argument("--agents", type=_count, required=True, metavar="N")
     acl.add_argument("--out", required=True, metavar="DIR")
     acl.add_argument("--prefix", default="hunt", metavar="KEY")
     acl.add_argument("--host", default="127.0.0.1", metavar="H", help="the router's address as the others reach it")
-    acl.add_argument("--port", type=int, default=7447)
+    acl.add_argument("--port", type=_port, default=7447)
     acl.add_argument("--tls", action="store_true", help="TLS between hosts: a CA and the router's certificate (openssl)")
 
     rtr = sub.add_parser("router", help="a Zenoh router (e.g. with the access control of hunt acl)")
@@ -182,8 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     agent = sub.add_parser("agent", help="one agent: encirclement, beta, planning, setpoints")
     agent.add_argument("--id", type=int, required=True, metavar="I", help="agent id (0..N-1 for the scenario's drones)")
     agent.add_argument("--lockstep", action="store_true", help="wait for the coordinator before joining; long query timeouts")
-    agent.add_argument("--stale-after", type=float, default=0.5, metavar="SECONDS", help="hover when no world state for this long")
-    agent.add_argument("--query-timeout", type=float, default=None, metavar="MS", help="give up on the coordinator after (default 80, lockstep 10000)")
+    agent.add_argument("--stale-after", type=_above_zero, default=0.5, metavar="SECONDS", help="hover when no world state for this long")
+    agent.add_argument("--query-timeout", type=_above_zero, default=None, metavar="MS", help="give up on the coordinator after (default 80, lockstep 10000)")
     _param_arg(agent)
     _process_args(agent)
 
@@ -345,6 +387,11 @@ def cmd_distributed(args) -> int:
             print(f"hunt: error: --foxglove: {problem}", file=sys.stderr)
             return EXIT_USAGE
     scenario = load_scenario(args)
+    strangers = sorted({i for i in args.external_agent if not 0 <= i < len(scenario.agents)})
+    if strangers:
+        print(f"hunt: error: --external-agent {strangers[0]}: the scenario's agents are 0..{len(scenario.agents) - 1}",
+              file=sys.stderr)
+        return EXIT_USAGE
     params = params_from(args)
     params_argv = [x for text in args.param for x in ("--param", text)]
     warm_kernels(params)  # here once, not in every agent at the same time on a fresh install
