@@ -167,10 +167,9 @@ class Forecast:
     def _costs(self, rescue: bool) -> np.ndarray:
         p, w = self.params, self.world
         hard_margin = p.rescue_margin if rescue else p.hard_margin
-        radius = float(w.agent_radii.max()) if len(w.agent_radii) else 0.2
+        radius = self._agent_radius()
         centers = self.obstacle_track(p.layers)
-        radii = w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * p.dt_plan / 2
-        pad = radius + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
+        radii, pad = self._grown_radii(), self._pad()
         cost = costgrid.obstacle_costs(self.grid, centers, radii, pad + hard_margin, pad + p.plan_margin, p.j_margin,
                                        costgrid.BLOCKED)
         if p.necks:
@@ -180,6 +179,20 @@ class Forecast:
             costgrid.shape_necks(cost, self.grid, centers, radii, fits, pad + hard_margin, costgrid.BLOCKED,
                                  p.j_margin if rescue else None)
         return cost
+
+    def _agent_radius(self) -> float:
+        return float(self.world.agent_radii.max()) if len(self.world.agent_radii) else 0.2
+
+    def _grown_radii(self) -> np.ndarray:
+        """Obstacle radii as the grid sees them: grown by their motion either side of a layer's instant."""
+        w = self.world
+        return w.obstacle_radii + np.hypot(w.obstacle_velocities[:, 0], w.obstacle_velocities[:, 1]) * self.params.dt_plan / 2
+
+    def _pad(self) -> float:
+        """What the grid adds to a grown obstacle radius besides the margin: the agent, and with `cover_grid` the
+        half cell diagonal a path between cell centres can miss."""
+        p = self.params
+        return self._agent_radius() + (p.cell / np.sqrt(2) if p.cover_grid else 0.0)
 
     def grid_graph(self) -> costgrid.GridGraph | None:
         """The 8-connected graph of the cells free at t_f, shared by every agent's wavefronts this tick."""
@@ -194,12 +207,36 @@ class Forecast:
 
     def goal_cell(self, row: int) -> tuple[int, int]:
         """Where the planner leads an agent at t_f: the target's cell (the paper) or the agent's own slot on
-        the ring (plan_goal = "slot"), both predicted at constant velocity."""
+        the ring (plan_goal = "slot"), both predicted at constant velocity. A slot a moving obstacle covers at
+        t_f is waited for behind the obstacle (`trailing_goal`), where it comes free first."""
         p, w = self.params, self.world
         t_f = p.dt_plan * (p.layers - 1)
         goal = self.slot(row, t_f) if p.plan_goal == "slot" else w.target_position + t_f * w.target_velocity
         ix, iy = self.grid.cell_of(goal)
-        return int(ix), int(iy)
+        cell = int(ix), int(iy)
+        if p.plan_goal == "slot" and p.trailing_goal and len(w.obstacle_radii):
+            return self._behind_cover(goal, cell)
+        return cell
+
+    def _behind_cover(self, goal: np.ndarray, cell: tuple[int, int]) -> tuple[int, int]:
+        """`cell` (the goal's) if it is free at t_f; else the cell behind the trailing edge of the moving obstacle
+        that covers the goal deepest there, if that cell is free; else `cell`."""
+        p, w = self.params, self.world
+        last = self.cell_costs()[-1]
+        if last[cell] < costgrid.BLOCKED:
+            return cell
+        track = self.obstacle_steps((p.layers - 1) * max(int(round(p.dt_plan / p.dt)), 1))
+        centres, velocities = track[-1], (track[-1] - track[-2]) / p.dt  # at t_f, after any bounce
+        reach = self._grown_radii() + self._pad() + p.hard_margin  # the grid's blocked disc
+        depth = reach - np.hypot(goal[0] - centres[:, 0], goal[1] - centres[:, 1])
+        m = int(np.argmax(depth))
+        if depth[m] <= 0 or np.hypot(velocities[m, 0], velocities[m, 1]) < planner.TRAIL_MIN_SPEED:
+            return cell
+        wait = planner.trailing_point(goal, centres[m], velocities[m], float(reach[m]), planner.TRAIL_CELLS * p.cell)
+        inside = np.clip(wait, 0.01, np.asarray(w.arena, dtype=float) - 0.01)
+        ix, iy = self.grid.cell_of(inside)
+        behind = int(ix), int(iy)
+        return behind if last[behind] < costgrid.BLOCKED else cell
 
     def slots(self, t: float = 0.0) -> np.ndarray:
         """Every agent row's place on the ring (N, 2) at time t, the target predicted at constant velocity

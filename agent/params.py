@@ -47,6 +47,7 @@ class Params:
     j_t: float = 1.0  # time cost per layer (eq. 27)
     j_s: float = 1.0  # step cost per move (eq. 27)
     plan_goal: str = "slot"  # "slot": the agent's own ring slot; "target": the target's cell (the paper)
+    trailing_goal: bool = True  # a slot a moving obstacle covers at t_f is planned for behind the obstacle's trailing edge
     tracker: str = "horizon"  # a plan is tracked by the finite-horizon LQR over its cells; "spline": the paper's
     hold_planners: bool = True  # planners book around encircling agents' paths predicted with the planners held still
     plan_every: int = 2  # ticks: a planner plans on ticks that are multiples of this (once a layer) and flies its plan in between

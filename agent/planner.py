@@ -22,6 +22,8 @@ from agent.kernels import jit
 
 
 DETOUR_PENALTY = 60  # steps: cost-to-go added where only a way through others' t_f cells reaches the goal
+TRAIL_CELLS = 1.5  # cells: a goal a moving obstacle covers at t_f is moved this far behind its trailing edge
+TRAIL_MIN_SPEED = 0.02  # m/s: an obstacle slower than this has no trailing side (the goal stays)
 ENCIRCLE_CLASS, PLAN_CLASS = 0, 1  # priority (class, id): encircling and beta agents first, then the planners
 
 
@@ -115,6 +117,17 @@ def plan(
         j_final = np.where(np.isfinite(j_final), j_final, through + DETOUR_PENALTY * (j_s + j_t))
     j = backward(j_final, cost, j_t, j_s, connectivity, reserved, start)  # only what the forward search reads
     return extract(j, start, j_t, j_s, goal, connectivity)
+
+
+def trailing_point(point: np.ndarray, centre: np.ndarray, velocity: np.ndarray, radius: float, beyond: float) -> np.ndarray:
+    """Where to wait for `point`, inside a disc (centre, radius) moving at `velocity`: on the line through
+    `point` along the motion, `beyond` metres behind the disc's trailing edge. `point` comes free from that side
+    first, so an agent there follows the disc onto it."""
+    ahead = velocity / float(np.hypot(velocity[0], velocity[1]))
+    d = point - centre
+    along = float(d @ ahead)
+    back = along + math.sqrt(max(along * along - float(d @ d) + radius * radius, 0.0))  # to the trailing edge
+    return point - ahead * (back + beyond)
 
 
 def _mask(shape: tuple[int, int], cell: tuple[int, int]) -> np.ndarray:

@@ -110,3 +110,57 @@ def test_a_path_through_an_obstacle_cell_is_flagged():
     assert planner.blocked_steps(cost, np.array([[1, 1], [1, 2], [1, 1], [1, 0]]))
     cost[0, 1, 1], cost[2, 1, 1] = cg.BLOCKED, 0.0  # the start cell never counts: the agent is there
     assert not planner.blocked_steps(cost, np.array([[1, 1], [1, 2], [1, 1], [1, 0]]))
+
+
+def test_the_trailing_point_is_behind_the_moving_disc_on_the_line_through_the_covered_point():
+    from agent.planner import trailing_point
+
+    centre, radius, beyond = np.array([3.0, 4.0]), 1.0, 0.25
+    for velocity in (np.array([0.4, 0.0]), np.array([-0.1, 0.3]), np.array([0.0, -0.05])):
+        for point in (centre, centre + [0.2, 0.3], centre + [-0.6, 0.7]):
+            wait = trailing_point(point, centre, velocity, radius, beyond)
+            ahead = velocity / np.hypot(*velocity)
+            back = point - wait
+            assert np.hypot(*back) > beyond and abs(back[0] * ahead[1] - back[1] * ahead[0]) < 1e-12  # on the line, behind
+            assert np.isclose(back @ ahead, np.hypot(*back))
+            edge = wait + beyond * ahead
+            assert np.isclose(np.hypot(*(edge - centre)), radius)  # `beyond` behind the edge
+            assert np.hypot(*(wait - centre)) > radius
+
+
+def _forecast_with_a_disc_on_slot_0(velocity, **params):
+    import math
+
+    from agent.hunter import Forecast
+    from agent.params import Params
+    from world.messages import Ring, WorldState
+
+    target, n = np.array([7.5, 7.5]), 5
+    p = Params(ring_turn=False).with_overrides(params)
+    t_f = p.dt_plan * (p.layers - 1)
+    slot_at_t_f = target + [1.0, 0.0]  # slot 0 (angle 0) at t_f; the disc sits on it then
+    disc = slot_at_t_f - t_f * np.asarray(velocity)
+    angles = np.arange(n) * 2 * math.pi / n + 0.3
+    states = np.zeros((n, 6))
+    states[:, 0:2] = target + 3.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    world = WorldState(0, 0.0, (15.0, 15.0), Ring(1.0, 0.1, math.radians(15)), target, np.zeros(2), np.zeros(2),
+                       disc[None], np.array([velocity], dtype=float), np.array([0.6]), np.arange(n), states,
+                       np.full(n, 0.2))
+    return Forecast.build(world, np.arange(n) * 2 * math.pi / n, p), slot_at_t_f
+
+
+def test_a_slot_a_moving_obstacle_covers_at_t_f_is_planned_for_behind_it_and_a_still_one_stays_the_goal():
+    from agent import costgrid
+
+    fc, slot = _forecast_with_a_disc_on_slot_0([0.0, 0.3])  # moving north
+    cell = tuple(int(c) for c in fc.grid.cell_of(slot))
+    goal = fc.goal_cell(0)
+    last = fc.cell_costs()[-1]
+    assert last[cell] >= costgrid.BLOCKED and last[goal] < costgrid.BLOCKED
+    centre = fc.grid.center(np.array([goal]))[0]
+    assert abs(centre[0] - slot[0]) <= fc.grid.cell and centre[1] < slot[1] - 0.6  # south of it: behind the disc
+    assert fc.goal_cell(1) == tuple(int(c) for c in fc.grid.cell_of(fc.slot(1, 3.0)))  # a free slot stays
+    off, _ = _forecast_with_a_disc_on_slot_0([0.0, 0.3], trailing_goal=False)
+    assert off.goal_cell(0) == cell
+    still, _ = _forecast_with_a_disc_on_slot_0([0.0, 0.0])
+    assert still.goal_cell(0) == cell
