@@ -54,7 +54,9 @@ def all_down_unlocked(result: dict) -> bool:
 
 @pytest.mark.slow
 def test_a_rehearsal_hunt_captures_and_every_drone_lands_also_turned_30_deg_occluded_1_s_and_fed_hostile_setpoints(tmp_path):
-    result, trace, code = rehearse(tmp_path, *SMALL, "--heading", "cf1=30", "--inject", "occlude:cf2@8s+1s", "--inject", "bad:agent:0@7s")
+    # --hold: the hunt can capture (8.5 s in-process) before cf2's occlusion is over, and the hold seen is then the end's
+    result, trace, code = rehearse(tmp_path, *SMALL, "--hold", "3", "--heading", "cf1=30", "--inject", "occlude:cf2@8s+1s",
+                                   "--inject", "bad:agent:0@7s")
     assert code == 0 and result["captured"] and result["collisions"] == 0 and result["ended_by"] == "world"
     fl = flights(result)
     assert all_down_unlocked(result) and all(f["collisions"] == 0 for f in fl.values())
