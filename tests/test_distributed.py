@@ -180,13 +180,15 @@ def swarm_with_listener(tmp_path, *args: str) -> tuple[int, dict | None, Listene
 
 @pytest.mark.slow
 def test_without_a_coordinator_agents_stop_planning_and_resume_when_it_is_back(tmp_path):
+    # 2 s before the kill: on a busy machine the first second's rounds can all run past setpoint_wait, and a
+    # planner with no plan held yet flies (and names) the encirclement
     code, s, heard = swarm_with_listener(tmp_path, "--obstacles", "30", "--seed", "1",
-                                         "--inject", "kill:coordinator@1s", "--inject", "start:coordinator@3s")
+                                         "--inject", "kill:coordinator@2s", "--inject", "start:coordinator@4s")
     assert code == 0 and s["captured"] and s["collisions"] == 0
     modes = [(t, sp["mode"]) for _, t, sp in heard.setpoints]
-    assert any(m == "plan" for t, m in modes if t < 1.0)
-    assert not any(m == "plan" for t, m in modes if 1.3 < t < 3.0)  # no table: no planning
-    assert any(m == "plan" for t, m in modes if t > 3.5)  # planning again
+    assert any(m == "plan" for t, m in modes if t < 2.0)
+    assert not any(m == "plan" for t, m in modes if 2.3 < t < 4.0)  # no table: no planning
+    assert any(m == "plan" for t, m in modes if t > 4.5)  # planning again
 
 
 @pytest.mark.slow
