@@ -128,7 +128,7 @@ class Forecast:
 
     def obstacle_track(self, layers: int) -> np.ndarray:
         """Obstacle centres (layers, M, 2) at t = 0, dt_plan, ... (Algorithm 1, step 1), from `obstacle_steps`."""
-        per = max(int(round(self.params.dt_plan / self.params.dt)), 1)
+        per = self.params.layer_steps
         return self.obstacle_steps((layers - 1) * per)[::per]
 
     def safety_scene(self) -> SafetyScene:
@@ -225,7 +225,7 @@ class Forecast:
         last = self.cell_costs()[-1]
         if last[cell] < costgrid.BLOCKED:
             return cell
-        track = self.obstacle_steps((p.layers - 1) * max(int(round(p.dt_plan / p.dt)), 1))
+        track = self.obstacle_steps((p.layers - 1) * p.layer_steps)
         centres, velocities = track[-1], (track[-1] - track[-2]) / p.dt  # at t_f, after any bounce
         reach = self._grown_radii() + self._pad() + p.hard_margin  # the grid's blocked disc
         depth = reach - np.hypot(goal[0] - centres[:, 0], goal[1] - centres[:, 1])

@@ -74,7 +74,7 @@ class Params:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         if self.dt_plan < self.dt:
             raise ValueError("dt_plan must be at least dt")
-        if not 1 <= self.plan_every < (self.layers - 1) * round(self.dt_plan / self.dt):
+        if not 1 <= self.plan_every < (self.layers - 1) * self.layer_steps:
             raise ValueError(f"plan_every must be at least 1 and shorter than a plan, got {self.plan_every!r}")
         if self.safety.evasion_starts < 0:
             raise ValueError(f"evasion_starts must be at least 0, got {self.safety.evasion_starts!r}")
@@ -91,6 +91,11 @@ class Params:
     @functools.cached_property
     def layers(self) -> int:
         return int(round(self.window / self.dt_plan)) + 1
+
+    @functools.cached_property
+    def layer_steps(self) -> int:
+        """Control periods in one planner layer (dt_plan >= dt)."""
+        return max(int(round(self.dt_plan / self.dt)), 1)
 
     def with_overrides(self, values: dict[str, float]) -> "Params":
         """Set fields by name; nested ones too ("k_s", "c1", "k_p" reach the weight groups). Unknown names

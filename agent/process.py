@@ -513,7 +513,7 @@ def warm_up(params: Params) -> None:
         for dt in (params.dt, params.dt_plan):
             EncirclementLaw.build(k, params.weights, replace(params.drone, dt=dt))
     for flown in range(params.plan_every):
-        horizon_tracking_gain(params.layers, int(round(params.dt_plan / params.dt)), params.tracking, params.dt,
+        horizon_tracking_gain(params.layers, params.layer_steps, params.tracking, params.dt,
                               params.alpha, flown)
     # an obstacle rushing at an agent: the safety layer's moving rows, escape maneuvers and evasion plan
     scene = SafetyScene(states[:1], world.agent_radii[:1], np.array([[9.4, 5.1], [6.5, 5.0]]), np.array([[-2.0, 0.0], [0.0, 0.0]]),
