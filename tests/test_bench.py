@@ -116,7 +116,8 @@ def test_orca_and_mpc_fly_the_same_world_and_setpoints():
     assert set(a.trace.modes[0]) == {"orca"} and a.summary["sim_time"] == b.summary["sim_time"] == 2.0
 
 
-def summary(seed, fixed, turned=(None, None), path=20.0, collisions=0, criterion="fixed", turned_clean=None):
+def summary(seed, fixed, turned=(None, None), path=20.0, collisions=0, criterion="fixed", turned_clean=None,
+            first_clean=None):
     """A bench summary as the scorer writes it: `fixed` and `turned` are (capture time, first entry) or None."""
     s = dict(scenario=f"static-10-s{seed}", kind="static", file=None, obstacles=10, method="mpc", agents=5, seed=seed,
              path_length=path, collisions=collisions, capture_criterion=criterion,
@@ -124,23 +125,37 @@ def summary(seed, fixed, turned=(None, None), path=20.0, collisions=0, criterion
              min_agent_clearance=0.1 + seed, min_obstacle_clearance=0.1 * seed, min_gap=0.0, wall_time=1.0)
     for suffix, (t, first), clean in (("_fixed", fixed, collisions == 0), ("_turning", turned, turned_clean)):
         s.update({"captured" + suffix: t is not None, "capture_time" + suffix: t, "capture_time_first_entry" + suffix: first,
-                  "clean" + suffix: t is not None and (collisions == 0 if clean is None else clean)})
+                  "clean" + suffix: t is not None and (collisions == 0 if clean is None else clean),
+                  "clean_first_entry" + suffix: first is not None and (collisions == 0 if first_clean is None else first_clean)})
     own = "_turning" if criterion == "turned" else "_fixed"
-    return dict(s, **{k: s[k + own] for k in ("captured", "capture_time", "capture_time_first_entry", "clean")})
+    return dict(s, **{k: s[k + own] for k in ("captured", "capture_time", "capture_time_first_entry", "clean", "clean_first_entry")})
 
 
-def test_rows_average_over_captured_episodes_only():
+def test_rows_average_over_captured_episodes_only_and_the_first_entry_over_those_the_paper_counts():
     rows = [summary(2, (None, None), path=50.0, collisions=3), summary(0, (10.0, 9.0)), summary(1, (12.0, 11.0), path=30.0, collisions=1)]
     (row,) = bench_report.rows_from(rows)
     assert row["episodes"] == 3 and row["success_rate"] == round(2 / 3, 4) and row["capture_criterion"] == "fixed"
     assert row["clean_success_rate"] == round(1 / 3, 4)  # captured with no collision: seed 0 only
     assert row["capture_time_mean"] == 11.0 and row["capture_time_std"] == 1.0
     assert row["capture_time_first_entry_mean"] == 10.0 and row["capture_time_first_entry_std"] == 1.0
+    assert row["success_rate_first_entry"] == round(2 / 3, 4) and row["clean_success_rate_first_entry"] == round(1 / 3, 4)
     assert row["min_agent_clearance"] == 0.1 and row["min_agent_clearance_p1"] == round(float(np.percentile([0.1, 1.1, 2.1], 1)), 4)
     assert row["path_length_mean"] == 25.0 and row["path_length_std"] == 5.0
     assert row["collisions"] == 4 and row["episodes_with_collision"] == 2 and row["failed_seeds"] == "2"
     assert row["min_agent_separation"] == 0.5 and row["min_obstacle_clearance"] == 0.0
     assert (row["success_rate_fixed"], row["clean_success_rate_fixed"]) == (row["success_rate"], row["clean_success_rate"])
+    # every agent entered but never all at once (seed 3): the paper's success, and its time in the mean;
+    # seed 1's collision came after its first entry, so on the paper's metric it is clean
+    rows[2] = summary(1, (12.0, 11.0), path=30.0, collisions=1, first_clean=True)
+    rows.append(summary(3, (None, 13.0), path=40.0))
+    (row,) = bench_report.rows_from(rows)
+    assert row["success_rate"] == 0.5 and row["capture_time_mean"] == 11.0 and row["path_length_mean"] == 25.0
+    assert row["success_rate_first_entry"] == 0.75 and row["clean_success_rate_first_entry"] == 0.75
+    assert row["capture_time_first_entry_mean"] == 11.0 and row["capture_time_first_entry_std"] == round(math.sqrt(8 / 3), 4)
+    old = [{k: v for k, v in s.items() if not k.startswith("clean_first_entry")} for s in rows]  # a log before the key
+    (row,) = bench_report.rows_from(old)
+    assert row["success_rate_first_entry"] == 0.75 and row["clean_success_rate_first_entry"] is None
+    assert "| MPC success % / clean %, first entry (paper's metric) | 75 / - |" in bench_report.table([row])
     # a swarm whose ring may turn: its headline is its turned ring's with its own clean flag (seed 1's collision
     # came after its turned capture), and the fixed slots beside it (seed 0 only: 1 ended before its fixed capture)
     rows = [summary(2, (None, None), path=50.0, collisions=3, criterion="turned"),

@@ -50,6 +50,23 @@ def test_a_turned_ring_is_clean_when_nothing_touched_an_agent_before_its_capture
         assert out["clean_turning"] is clean  # the contact came after the capture, but within a 1 s hold
 
 
+def test_the_papers_clean_capture_counts_collisions_up_to_the_last_agents_first_entry_and_through_the_hold():
+    slots = slot_angles(5)
+    late = slots.copy()
+    late[4] += math.radians(40)  # agent 4 off its slot until t = 1
+    apart = slots.copy()
+    apart[:4] += math.radians(40)  # then only agent 4 in: every agent has entered, never all at once
+    for contact, hold, clean in ((0.5, 0.0, False), (2.0, 0.0, True), (2.0, 1.0, False)):
+        s = Scorer(hold)
+        for t, angles in ((0.0, late), (0.5, late), (1.0, apart), (2.0, apart), (3.0, apart)):
+            on_agent = TARGET[None] + np.array([[math.cos(angles[0]), math.sin(angles[0])]])
+            w = world(angles, obstacles=on_agent, radii=np.array([0.3])) if t == contact else world(angles)
+            s.update(replace(w, tick=int(10 * t), time=t))
+        out = s.summary()
+        assert out["capture_time"] is None and out["capture_time_first_entry"] == 1.0 and out["collisions"] == 1
+        assert not out["clean"] and out["clean_first_entry"] is clean and out["clean_first_entry_fixed"] is clean
+
+
 def test_a_turned_rings_first_entry_is_the_latest_agent_in_its_slot_of_one_and_the_same_turn():
     turned = slot_angles(5) + 0.4
     far = turned.copy()

@@ -5,7 +5,9 @@ do not depend on the worker count or on the order episodes finish in.
 A row's headline (`success_rate`, `clean_success_rate`, `capture_time_*`, `capture_time_first_entry_*`,
 `path_length_*`, `failed_seeds`) is each episode's own capture, the one that ended it (`capture_criterion`, the
 summaries' headline keys): eq. 9's fixed slots, or for a swarm whose ring may turn (`ring_turn`) its turned
-ring. Beside it every row scores both ways: `*_fixed` on the fixed slots, `*_turning` on a turned ring."""
+ring. Beside it every row scores both ways: `*_fixed` on the fixed slots, `*_turning` on a turned ring.
+`success_rate_first_entry` and `clean_success_rate_first_entry` are the paper's metric on the episode's own
+ring (every agent has been in its slot, not all at once), and the first entry's mean is over those episodes."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ METHODS = ("mpc", "orca")
 KINDS = ("static", "moving")
 ROW_FIELDS = (
     "scenario", "obstacles", "method", "agents", "episodes", "capture_criterion", "success_rate", "clean_success_rate",
+    "success_rate_first_entry", "clean_success_rate_first_entry",
     "capture_time_mean", "capture_time_std", "capture_time_first_entry_mean", "capture_time_first_entry_std",
     "success_rate_fixed", "clean_success_rate_fixed", "capture_time_fixed_mean", "capture_time_fixed_std",
     "success_rate_turning", "clean_success_rate_turning", "capture_time_turning_mean", "capture_time_turning_std",
@@ -51,18 +54,26 @@ def _worst(values, percentile: float = 0.0) -> float | None:
 
 def _keys(suffix: str) -> dict:
     return dict(captured="captured" + suffix, time="capture_time" + suffix, first="capture_time_first_entry" + suffix,
-                clean="clean" + suffix)
+                clean="clean" + suffix, first_clean="clean_first_entry" + suffix)
 
 
 OWN, FIXED, TURNED = _keys(""), _keys("_fixed"), _keys("_turning")  # the episode's own criterion, and both ways
 
 
 def _scored(group: list[dict], keys: dict) -> tuple:
-    """Success and clean rates, the capture time's and the first entry's mean and std on one criterion."""
+    """Success and clean rates, the capture time's and the first entry's mean and std on one criterion (the
+    first entry's over every episode in which each agent entered, captured all at once or not)."""
     captured = [s for s in group if s[keys["captured"]]]
-    firsts = [s[keys["first"]] for s in captured if s[keys["first"]] is not None]
+    firsts = [s[keys["first"]] for s in group if s[keys["first"]] is not None]
     return (round(len(captured) / len(group), 4), round(sum(1 for s in captured if s[keys["clean"]]) / len(group), 4),
             *_mean_std([s[keys["time"]] for s in captured]), *_mean_std(firsts))
+
+
+def _first_entry_rates(group: list[dict]) -> tuple[float, float | None]:
+    """The paper's success (every agent has been in the ring) and its clean share; None for logs before the key."""
+    entered = sum(1 for s in group if s[OWN["first"]] is not None)
+    clean = None if any(OWN["first_clean"] not in s for s in group) else sum(1 for s in group if s[OWN["first_clean"]])
+    return round(entered / len(group), 4), None if clean is None else round(clean / len(group), 4)
 
 
 def rows_from(summaries: list[dict]) -> list[dict]:
@@ -78,12 +89,14 @@ def rows_from(summaries: list[dict]) -> list[dict]:
         captured = [s for s in group if s["captured"]]
         success, clean, t_mean, t_std, f_mean, f_std = _scored(group, OWN)
         fixed, turned = _scored(group, FIXED), _scored(group, TURNED)
+        entered, entered_clean = _first_entry_rates(group)
         p_mean, p_std = _mean_std([s["path_length"] for s in captured])
         gap = group[0]["min_gap"]
         rows.append(dict(
             scenario=scenario, obstacles=m, method=method, agents=agents, episodes=len(group),
             capture_criterion="/".join(sorted({s["capture_criterion"] for s in group})),
             success_rate=success, clean_success_rate=clean, capture_time_mean=t_mean, capture_time_std=t_std,
+            success_rate_first_entry=entered, clean_success_rate_first_entry=entered_clean,
             capture_time_first_entry_mean=f_mean, capture_time_first_entry_std=f_std,
             success_rate_fixed=fixed[0], clean_success_rate_fixed=fixed[1],
             capture_time_fixed_mean=fixed[2], capture_time_fixed_std=fixed[3],
@@ -160,6 +173,8 @@ def table(rows: list[dict]) -> str:
             if kind == "static":
                 line(f"{method.upper()} success % (paper)", lambda m: str(paper.TABLE_I[method].get(m, "-")))
             line(f"{method.upper()} clean success % (ours)", of(method, "clean_success_rate", pct))
+            line(f"{method.upper()} success % / clean %, first entry (paper's metric)", of(method, None, lambda r, k: (
+                f"{_pct(r.get('success_rate_first_entry'))} / {_pct(r.get('clean_success_rate_first_entry'))}")))
         for method in methods:
             line(f"{method.upper()} time s, first entry (ours)", of(method, "capture_time_first_entry", ms))
             if kind == "moving":
@@ -217,6 +232,9 @@ def plot_rows(rows: list[dict], folder: str) -> list[str]:
             ring = ", turned ring" if turns(rs) else ""
             a1.plot(xs, [100 * r["success_rate"] for r in rs], "o-", color=c, label=f"{method.upper()}{ring} (ours)")
             a1.plot(xs, [100 * r["clean_success_rate"] for r in rs], "s:", color=c, label=f"{method.upper()}{ring} clean (ours)")
+            firsts = [(r["obstacles"], r.get("success_rate_first_entry")) for r in rs]
+            if all(f is not None for _, f in firsts):
+                a1.plot(xs, [100 * f for _, f in firsts], "^-.", color=c, alpha=0.7, label=f"{method.upper()}{ring} first entry (paper's metric)")
             for key, fmt, what in (("capture_time", "o-", "all in the ring"), ("capture_time_first_entry", "s:", "first entry")):
                 t = [(r["obstacles"], r[key + "_mean"], r[key + "_std"]) for r in rs if r[key + "_mean"] is not None]
                 if t:

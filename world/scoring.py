@@ -12,7 +12,8 @@ slots at k 2 pi / N as eq. 9 has them, `*_turning` with the slots at theta + k 2
 its slot of one and the same turned ring (theta on a grid of `THETA_STEPS` per eps_phi, and at most the turned
 capture). Each has its clean flag, captured with no collision up to then (and through `hold` seconds
 after, as the episode runs on after capture), so a formation that may turn is not charged for time spent
-waiting for slots it does not aim at. The headline `captured`, `capture_time`, `capture_time_first_entry` and
+waiting for slots it does not aim at; `clean_first_entry` is the same on the paper's metric (every agent has
+been in the ring, with no collision up to the last one's entry and through `hold`). The headline `captured`, `capture_time`, `capture_time_first_entry` and
 `clean` are the criterion the episode is judged on, as is `agent_capture_times`: the turned ring's with
 `Scorer(turning=True)`, else the fixed slots'.
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
@@ -139,6 +140,9 @@ class Scorer:
             return None
         return round(max(entries.values()), 6)
 
+    def _collisions_by(self, time: float) -> int:
+        return sum(1 for c in self.collision_log if c[0] <= time + self.hold + 1e-9)
+
     def summary(self) -> dict:
         def num(x: float) -> float | None:
             return None if not math.isfinite(x) else round(float(x), 6)
@@ -157,12 +161,14 @@ class Scorer:
                 "capture_time" + suffix: None if at is None else round(at, 6),
                 "capture_time_first_entry" + suffix: first,
                 "clean" + suffix: at is not None and collisions == 0,
+                "clean_first_entry" + suffix: first is not None and self._collisions_by(first) == 0,
             })
         own = "_turning" if self.turning else "_fixed"  # the headline: the capture the episode is judged on
         times = {suffix: {str(a): round(t, 6) for a, t in sorted(entries.items())}
                  for suffix, entries in (("_fixed", self.agent_capture_times), ("_turning", turned_entries))}
         return {
-            **{key: both[key + own] for key in ("captured", "capture_time", "capture_time_first_entry", "clean")},
+            **{key: both[key + own] for key in ("captured", "capture_time", "capture_time_first_entry", "clean",
+                                                "clean_first_entry")},
             **both,
             "agent_capture_times": times[own],
             "agent_capture_times_fixed": times["_fixed"],
