@@ -7,7 +7,9 @@ and after, collisions by kind with the episodes they are in, the mean time with 
 episodes differ at all (any summary field but the wall and CPU times), and the paired test the seeds allow:
 of the episodes whose clean success flipped, how many flipped each way, and the two-sided sign test's p (the
 chance of a split at least that uneven if the change made no difference). Two runs of 300 episodes at 80 %
-differ by several points by chance alone; the flips say more than the two rates do.
+differ by several points by chance alone; the flips say more than the two rates do. The same for collisions:
+the episodes that have one after and not before, and the other way (contacts are heavy-tailed: a few
+episodes hold most of them, so the episodes say more than the count).
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ def compare(before: dict[int, dict], after: dict[int, dict]) -> dict:
     ring = lambda rows: [r["capture_time"] for r in rows if r["captured"] and r.get("capture_time") is not None]
     lost = sum(1 for a, b in zip(old, new) if a["clean"] and not b["clean"])
     won = sum(1 for a, b in zip(old, new) if not a["clean"] and b["clean"])
+    hit = lambda r: bool(r.get("collisions", sum(r.get("collision_kinds", {}).values())))
+    new_hits = sum(1 for a, b in zip(old, new) if not hit(a) and hit(b))
+    gone_hits = sum(1 for a, b in zip(old, new) if hit(a) and not hit(b))
     differ = sum(1 for a, b in zip(old, new) if {k: v for k, v in a.items() if k not in TIMES}
                  != {k: v for k, v in b.items() if k not in TIMES})
     mean = lambda v: sum(v) / len(v) if v else math.nan
@@ -63,6 +68,8 @@ def compare(before: dict[int, dict], after: dict[int, dict]) -> dict:
         "collisions": (collisions(old), collisions(new)), "ring": (mean(ring(old)), mean(ring(new))),
         "differ": differ, "lost": lost, "won": won,
         "p": binomtest(lost, lost + won).pvalue if lost + won else 1.0,
+        "new_hits": new_hits, "gone_hits": gone_hits,
+        "p_hits": binomtest(new_hits, new_hits + gone_hits).pvalue if new_hits + gone_hits else 1.0,
     }
 
 
@@ -81,15 +88,16 @@ def main(argv: list[str] | None = None) -> int:
         print("compare_logs: error: the two logs share no cell (scenario kind, obstacles, method)", file=sys.stderr)
         return 2
     print("| cell | episodes (differ) | success % | clean % | collisions agent / obstacle / wall (episodes) "
-          "| all in the ring s | clean lost / won, sign test p |")
-    print("|---|---|---|---|---|---|---|")
+          "| all in the ring s | clean lost / won, sign test p | episodes with a collision new / gone, p |")
+    print("|---|---|---|---|---|---|---|---|")
     for cell in shared:
         c = compare(old[cell], new[cell])
         name = f"{cell[2]} {cell[0]}-{cell[1]}"
         extra = f", {c['unpaired']} unpaired" if c["unpaired"] else ""
         print(f"| {name} | {c['episodes']} ({c['differ']}{extra}) | {c['success'][0]:.1f} -> {c['success'][1]:.1f} "
               f"| {c['clean'][0]:.1f} -> {c['clean'][1]:.1f} | {c['collisions'][0]} -> {c['collisions'][1]} "
-              f"| {c['ring'][0]:.1f} -> {c['ring'][1]:.1f} | {c['lost']} / {c['won']}, {c['p']:.3f} |")
+              f"| {c['ring'][0]:.1f} -> {c['ring'][1]:.1f} | {c['lost']} / {c['won']}, {c['p']:.3f} "
+              f"| {c['new_hits']} / {c['gone_hits']}, {c['p_hits']:.3f} |")
     return 0
 
 

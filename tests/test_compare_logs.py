@@ -30,8 +30,17 @@ def test_flips_each_way_are_counted_and_a_lopsided_split_is_significant(tmp_path
     assert (c["lost"], c["won"]) == (15, 2) and c["p"] < 0.01
     assert c["clean"] == (80.0, 67.0) and c["differ"] == 18  # the wall time alone does not make a difference
     assert c["collisions"] == ("0 (0) / 0 (0) / 0 (0)", "0 (0) / 1 (1) / 0 (0)")
+    assert (c["new_hits"], c["gone_hits"]) == (1, 0) and c["p_hits"] == pytest.approx(1.0)
     assert compare_logs.main([write(tmp_path / "a", before), write(tmp_path / "b", after)]) == 0
-    assert "| mpc moving-50 | 100 (18) |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| mpc moving-50 | 100 (18) |" in out and out.rstrip().endswith("| 1 / 0, 1.000 |")
+
+
+def test_episodes_that_gain_or_lose_a_collision_are_paired_like_the_clean_flips():
+    before = {s: episode(s, clean=True, obstacle_hits=3 if s < 12 else 0) for s in range(60)}
+    after = {s: episode(s, clean=True, obstacle_hits=1 if s in (0, 40) else 0) for s in range(60)}
+    c = compare_logs.compare(before, after)
+    assert (c["new_hits"], c["gone_hits"]) == (1, 11) and c["p_hits"] < 0.01
 
 
 def test_an_even_split_is_not_significant():
