@@ -77,7 +77,8 @@ def _first_entry_rates(group: list[dict]) -> tuple[float, float | None]:
 
 
 def rows_from(summaries: list[dict]) -> list[dict]:
-    """One row per (scenario, obstacles, method); std is the population std over captured episodes."""
+    """One row per (scenario, obstacles, method); std is the population std over captured episodes (for the
+    first entry: over those captured on the paper's metric)."""
     cells: dict[tuple, list[dict]] = {}
     for s in summaries:
         key = (s["scenario"] if s["file"] else s["kind"], s["obstacles"], s["method"], s["agents"])

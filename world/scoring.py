@@ -13,9 +13,9 @@ its slot of one and the same turned ring (theta on a grid of `THETA_STEPS` per e
 capture). Each has its clean flag, captured with no collision up to then (and through `hold` seconds
 after, as the episode runs on after capture), so a formation that may turn is not charged for time spent
 waiting for slots it does not aim at; `clean_first_entry` is the same on the paper's metric (every agent has
-been in the ring, with no collision up to the last one's entry and through `hold`). The headline `captured`, `capture_time`, `capture_time_first_entry` and
-`clean` are the criterion the episode is judged on, as is `agent_capture_times`: the turned ring's with
-`Scorer(turning=True)`, else the fixed slots'.
+been in the ring, with no collision up to the last one's entry and through `hold`). The headline `captured`,
+`capture_time`, `capture_time_first_entry`, `clean` and `clean_first_entry` are the criterion the episode is
+judged on, as is `agent_capture_times`: the turned ring's with `Scorer(turning=True)`, else the fixed slots'.
 A collision is an event: a pair (agent-agent, agent-obstacle, agent-wall) that goes from apart to overlapping
 (distance below the sum of radii, or the agent's disc crossing the arena boundary).
 """
